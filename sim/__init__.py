@@ -1,0 +1,1 @@
+"""The simulated world: arena, wind, plumes, sensors, kinematics, lockstep server, launcher, emulators."""

@@ -1,0 +1,1 @@
+"""Operator command-line tools. Nothing imports these modules except the entry points."""

@@ -1,0 +1,95 @@
+"""Zenoh key expressions: the public, versioned contract documented in docs/protocol.md.
+
+Every key is built here so that the agent, the sim, the supervisor and the tests agree.
+"""
+
+from __future__ import annotations
+
+import re
+
+PROTOCOL_VERSION = 1
+
+_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+def check_id(kind: str, value: str) -> str:
+    """Robot and swarm ids are one key chunk: letters, digits, '_' and '-' only."""
+    if not isinstance(value, str) or not _ID.match(value):
+        from swarmd.errors import ConfigError
+
+        raise ConfigError(kind, value, "must be 1-64 characters of [A-Za-z0-9_-]")
+    return value
+
+
+def robot_root(swarm: str, robot: str) -> str:
+    return f"swarm/{swarm}/robots/{robot}"
+
+
+def state(swarm: str, robot: str) -> str:
+    return f"{robot_root(swarm, robot)}/state"
+
+
+def state_all(swarm: str) -> str:
+    return f"swarm/{swarm}/robots/*/state"
+
+
+def liveliness(swarm: str, robot: str) -> str:
+    return robot_root(swarm, robot)
+
+
+def liveliness_all(swarm: str) -> str:
+    return f"swarm/{swarm}/robots/*"
+
+
+def event(swarm: str, robot: str) -> str:
+    return f"{robot_root(swarm, robot)}/event"
+
+
+def event_all(swarm: str) -> str:
+    return f"swarm/{swarm}/robots/*/event"
+
+
+def control(swarm: str) -> str:
+    return f"swarm/{swarm}/control"
+
+
+def robot_control(swarm: str, robot: str) -> str:
+    return f"{robot_root(swarm, robot)}/control"
+
+
+def wind(swarm: str) -> str:
+    return f"swarm/{swarm}/wind"
+
+
+def pose_fix(swarm: str, robot: str) -> str:
+    """External pose corrections (e.g. a motion-capture or AMCL stream) for one robot."""
+    return f"{robot_root(swarm, robot)}/pose_fix"
+
+
+# Lockstep protocol between the sim server and the sim drivers.
+def sim_obs(swarm: str, robot: str) -> str:
+    return f"sim/{swarm}/robots/{robot}/obs"
+
+
+def sim_cmd(swarm: str, robot: str) -> str:
+    return f"sim/{swarm}/robots/{robot}/cmd"
+
+
+def sim_cmd_all(swarm: str) -> str:
+    return f"sim/{swarm}/robots/*/cmd"
+
+
+def sim_control(swarm: str) -> str:
+    return f"sim/{swarm}/control"
+
+
+def sim_status(swarm: str) -> str:
+    return f"sim/{swarm}/status"
+
+
+def robot_of(key: str) -> str | None:
+    """The robot id in a key 'swarm/<s>/robots/<r>/...' or 'sim/<s>/robots/<r>/...'."""
+    parts = str(key).split("/")
+    if len(parts) >= 4 and parts[2] == "robots":
+        return parts[3]
+    return None
