@@ -1,0 +1,152 @@
+"""From a campaign spec to the list of trials: configurations x repetitions, each with its seed.
+
+A trial's seed comes from numpy's SeedSequence fed the master seed and a spawn key made of the
+configuration key (hashed) and the repetition index. It depends on nothing else (not on the order
+trials run in, nor on how many ran before a crash), so a resumed campaign re-runs a trial with the
+seed it was planned with, and adding repetitions later keeps the seeds of the earlier ones.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarmd.law import resolve_law
+from swarmd.supervisor.spec import CampaignSpec
+
+SEED_BITS = 63  # fits SQLite's signed 64-bit INTEGER
+
+
+def _key_words(text: str) -> tuple[int, ...]:
+    digest = hashlib.sha256(text.encode("utf-8")).digest()[:16]
+    return tuple(int.from_bytes(digest[i : i + 4], "little") for i in range(0, 16, 4))
+
+
+def trial_seed(master_seed: int, seed_key: str, repetition: int) -> int:
+    """A 63-bit seed for repetition `repetition` of the configuration named `seed_key`."""
+    if repetition < 0:
+        raise ValueError("repetition must be >= 0")
+    seq = np.random.SeedSequence(entropy=int(master_seed), spawn_key=(*_key_words(seed_key), int(repetition)))
+    lo, hi = (int(w) for w in seq.generate_state(2, dtype=np.uint32))
+    return ((hi << 32) | lo) & ((1 << SEED_BITS) - 1)
+
+
+def _fmt(x: float) -> str:
+    return f"{x:g}"
+
+
+@dataclass(frozen=True)
+class Configuration:
+    """One point of the sweep."""
+
+    plume: str
+    wind_mps: float
+    robots: int
+    formation: str
+    d1_spec: float | str  # a number (m) or "law"
+    d1_m: float  # resolved D1 (m): the law's value at wind_mps when d1_spec == "law"
+
+    @property
+    def key(self) -> str:
+        d1 = "law" if self.d1_spec == "law" else _fmt(float(self.d1_spec))
+        return f"{self.plume}/U{_fmt(self.wind_mps)}/N{self.robots}/{self.formation}/D1={d1}"
+
+    @property
+    def scenario_key(self) -> str:
+        """What the world and release draw depend on (the key used by paired seeding)."""
+        return f"{self.plume}/U{_fmt(self.wind_mps)}/N{self.robots}"
+
+    @property
+    def is_law(self) -> bool:
+        return self.d1_spec == "law"
+
+    @property
+    def controller_d1(self) -> float | None:
+        """D1 handed to the agents: None means "use the spacing law" (eq 14)."""
+        return None if self.is_law else float(self.d1_spec)
+
+
+@dataclass(frozen=True)
+class PlannedTrial:
+    config: Configuration
+    repetition: int
+    seed: int
+    params: dict = field(default_factory=dict, compare=False)
+
+
+def _deep_merge(base: dict, extra: dict) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in extra.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _deep_merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def world_overrides(spec: CampaignSpec, config: Configuration) -> dict:
+    """The simulator WorldConfig overrides of one configuration (docs/world.md fields)."""
+    arena: dict = {"width_m": spec.arena.width_m, "height_m": spec.arena.height_m}
+    if spec.arena.map:
+        arena["map"] = spec.arena.map
+    if spec.arena.obstacles:
+        arena["obstacles"] = [[list(v) for v in poly] for poly in spec.arena.obstacles]
+    plume: dict = {
+        "model": config.plume,
+        "source_xy": list(spec.source.xy),
+        "release_gps": spec.source.release_gps,
+        "stability": spec.wind.stability,
+    }
+    if config.plume == "file":
+        plume["path"] = spec.plume.path
+    world = {
+        "arena": arena,
+        "wind": {"speed_mps": config.wind_mps, "direction_rad": spec.wind.direction_rad},
+        "plume": plume,
+    }
+    return _deep_merge(world, spec.world)
+
+
+def configurations(spec: CampaignSpec) -> list[Configuration]:
+    """Every configuration of the sweep, in a fixed order (plume, wind, robots, formation, D1)."""
+    law = resolve_law(spec.swarm.law)
+    out = []
+    for plume, wind, robots, formation, d1 in itertools.product(
+        spec.plume.models, spec.wind.speeds_mps, spec.swarm.robots, spec.swarm.formations, spec.swarm.d1_m
+    ):
+        resolved = law.d1(min(max(wind, law.wind_min_mps), law.wind_max_mps)) if d1 == "law" else float(d1)
+        out.append(Configuration(plume, float(wind), int(robots), formation, d1, float(resolved)))
+    return out
+
+
+def trial_params(spec: CampaignSpec, config: Configuration) -> dict:
+    """Everything a runner needs for one trial of `config` besides the seed (stored with the trial)."""
+    return {
+        "world": world_overrides(spec, config),
+        "formation": config.formation,
+        "d1_m": config.controller_d1,
+        "d1_resolved_m": config.d1_m,
+        "law": spec.swarm.law,
+        "control": dict(spec.swarm.control),
+        "release_region": list(spec.swarm.release_region.as_tuple()),
+        "time_limit_s": spec.trial.time_limit_s,
+        "max_formation_s": spec.trial.max_formation_s,
+        "established": spec.trial.established.model_dump(),
+        "record_trajectory": spec.trial.record_trajectory,
+        "trajectory_stride": spec.trial.trajectory_stride,
+    }
+
+
+def plan_trials(spec: CampaignSpec) -> list[PlannedTrial]:
+    """configurations x repetitions, configuration-major (all repetitions of one, then the next)."""
+    trials = []
+    for config in configurations(spec):
+        key = config.key if spec.seeding == "per-configuration" else config.scenario_key
+        params = trial_params(spec, config)
+        for rep in range(spec.repetitions):
+            trials.append(PlannedTrial(config, rep, trial_seed(spec.master_seed, key, rep), params))
+    return trials

@@ -1,0 +1,322 @@
+"""Campaign specs: a TOML file in, a validated, immutable model out.
+
+A spec names the world (arena or map, source, wind, stability, plume models), the swarm (robot
+counts, formations, D1 values, release region), the trial rules (time limit after the formation is
+established, success rule) and a master seed. Every list under [sweep]-like fields (plume.models,
+wind.speeds_mps, swarm.robots, swarm.formations, swarm.d1_m) is one axis of the Cartesian product
+of configurations; each configuration is repeated `repetitions` times.
+
+Any bad entry raises `ConfigError` whose field is the dotted path (e.g. ``swarm.d1_m[2]``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from swarmd.errors import ConfigError
+from swarmd.keys import check_id
+from swarmd.zenoh_config import ZenohSettings
+
+SPEC_SCHEMA = "swarmd.campaign/1"
+SUCCESS_RULES = ("any-robot-detects-within-limit",)
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class ArenaSpec(_Model):
+    """The rectangle [0, width_m] x [0, height_m] (x downwind for direction 0), or a map."""
+
+    width_m: float = Field(30.0, gt=0)
+    height_m: float = Field(40.0, gt=0)
+    #: ROS map_server YAML of an occupancy grid; passed to the simulator's arena.map
+    map: str | None = None
+    obstacles: list[list[tuple[float, float]]] = Field(default_factory=list)
+
+
+class SourceSpec(_Model):
+    xy: tuple[float, float] = (3.0, 20.0)
+    release_gps: float = Field(0.01, gt=0)
+
+
+class WindSpec(_Model):
+    speeds_mps: list[float] = Field(default_factory=lambda: [0.5], min_length=1)
+    #: direction the air moves TO, world frame, CCW from +x (rad)
+    direction_rad: float = 0.0
+    stability: Literal["A-B", "C", "D", "E-F"] = "E-F"
+
+    @field_validator("speeds_mps")
+    @classmethod
+    def _positive(cls, v: list[float]) -> list[float]:
+        for i, s in enumerate(v):
+            if not s > 0:
+                raise ConfigError(f"[{i}]", s, "a wind speed must be > 0 m/s")
+        if len(set(v)) != len(v):
+            raise ConfigError("", v, "wind speeds must be distinct")
+        return v
+
+
+class PlumeSpec(_Model):
+    models: list[Literal["gaussian", "filament", "file"]] = Field(
+        default_factory=lambda: ["gaussian"], min_length=1
+    )
+    #: frames file, required when "file" is among the models
+    path: str | None = None
+
+    @model_validator(mode="after")
+    def _path(self):
+        if "file" in self.models and not self.path:
+            raise ConfigError("path", None, "plume model 'file' needs plume.path")
+        if len(set(self.models)) != len(self.models):
+            raise ConfigError("models", self.models, "plume models must be distinct")
+        return self
+
+
+class ReleaseRegion(_Model):
+    """Robots start at uniform random positions in this rectangle (world frame, m)."""
+
+    xmin: float
+    xmax: float
+    ymin: float
+    ymax: float
+
+    @model_validator(mode="after")
+    def _order(self):
+        if not self.xmin < self.xmax:
+            raise ConfigError("xmax", self.xmax, f"must be > xmin ({self.xmin})")
+        if not self.ymin < self.ymax:
+            raise ConfigError("ymax", self.ymax, f"must be > ymin ({self.ymin})")
+        return self
+
+    def as_tuple(self) -> tuple[float, float, float, float]:
+        return (self.xmin, self.xmax, self.ymin, self.ymax)
+
+
+class SwarmSpec(_Model):
+    robots: list[int] = Field(default_factory=lambda: [5], min_length=1)
+    formations: list[Literal["line", "hyperball"]] = Field(
+        default_factory=lambda: ["line", "hyperball"], min_length=1
+    )
+    #: neighbour spacing values: numbers (m) or "law" (D1 = law(U), eq 14)
+    d1_m: list[float | str] = Field(default_factory=lambda: ["law"], min_length=1)
+    law: str = "eq9"
+    release_region: ReleaseRegion
+    #: extra controller parameters (swarmd.control.ControlParams fields) for every agent
+    control: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("robots")
+    @classmethod
+    def _robots(cls, v: list[int]) -> list[int]:
+        for i, n in enumerate(v):
+            if isinstance(n, bool) or not 1 <= n <= 200:
+                raise ConfigError(f"[{i}]", n, "robot count must be an integer in 1..200")
+        if len(set(v)) != len(v):
+            raise ConfigError("", v, "robot counts must be distinct")
+        return v
+
+    @field_validator("d1_m", mode="before")
+    @classmethod
+    def _d1(cls, v):
+        if not isinstance(v, list):
+            raise ConfigError("", v, 'must be a list of numbers (m) or "law"')
+        out: list[float | str] = []
+        for i, d in enumerate(v):
+            if d == "law":
+                out.append("law")
+            elif isinstance(d, (int, float)) and not isinstance(d, bool) and math.isfinite(d) and d > 0:
+                out.append(float(d))
+            else:
+                raise ConfigError(f"[{i}]", d, 'must be a number > 0 (m) or "law"')
+        if len(set(out)) != len(out):
+            raise ConfigError("", v, "D1 values must be distinct")
+        return out
+
+    @field_validator("law")
+    @classmethod
+    def _law(cls, v: str) -> str:
+        from swarmd.law import resolve_law
+
+        resolve_law(v)  # raises ConfigError naming the file problem
+        return v
+
+
+class EstablishedSpec(_Model):
+    """When a formation counts as established (docs/experiments.md)."""
+
+    gap_rel_error_max: float = Field(0.2, gt=0)
+    spread_max_d1: float = Field(0.5, gt=0)
+    hold_s: float = Field(2.0, ge=0)
+
+
+class TrialSpec(_Model):
+    #: seconds after the formation is established within which a detection is a success
+    time_limit_s: float = Field(60.0, gt=0)
+    #: a formation not established after this long: the trial fails (established = False)
+    max_formation_s: float = Field(600.0, gt=0)
+    success: Literal[SUCCESS_RULES] = SUCCESS_RULES[0]  # type: ignore[valid-type]
+    record_trajectory: bool = True
+    #: keep every n-th tick of the trajectory (1 = all)
+    trajectory_stride: int = Field(1, ge=1)
+    established: EstablishedSpec = Field(default_factory=EstablishedSpec)
+
+
+class HardwareSpec(_Model):
+    """Real robots: the swarm id and robot ids the agents run with, and the Zenoh session."""
+
+    swarm_id: str = "swarm"
+    robot_ids: list[str] = Field(default_factory=list)
+    zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
+    #: seconds to wait for every robot's liveliness token before a trial
+    join_timeout_s: float = Field(30.0, gt=0)
+    #: true: the operator also confirms every result before it is stored
+    confirm_results: bool = False
+
+    @field_validator("swarm_id")
+    @classmethod
+    def _sid(cls, v: str) -> str:
+        return check_id("swarm_id", v)
+
+    @field_validator("robot_ids")
+    @classmethod
+    def _rids(cls, v: list[str]) -> list[str]:
+        for i, r in enumerate(v):
+            try:
+                check_id("robot_id", r)
+            except ConfigError as exc:
+                raise ConfigError(f"[{i}]", r, exc.reason) from None
+        return v
+
+
+class CampaignSpec(_Model):
+    schema_: Literal["swarmd.campaign/1"] = Field(SPEC_SCHEMA, alias="schema")
+    name: str
+    description: str = ""
+    master_seed: int = Field(ge=0, lt=2**63)
+    repetitions: int = Field(20, ge=1, le=100000)
+    mode: Literal["sim", "hardware"] = "sim"
+    #: "per-configuration": seed from (master, configuration, repetition), as the issue asks;
+    #: "paired": seed from (master, world, robots, repetition) so every formation and D1 of
+    #: one repetition starts from the same release positions (common random numbers)
+    seeding: Literal["per-configuration", "paired"] = "per-configuration"
+    arena: ArenaSpec = Field(default_factory=ArenaSpec)
+    source: SourceSpec = Field(default_factory=SourceSpec)
+    wind: WindSpec = Field(default_factory=WindSpec)
+    plume: PlumeSpec = Field(default_factory=PlumeSpec)
+    swarm: SwarmSpec
+    trial: TrialSpec = Field(default_factory=TrialSpec)
+    #: further simulator WorldConfig overrides (gas, robot, laser, filament...), merged last
+    world: dict[str, Any] = Field(default_factory=dict)
+    hardware: HardwareSpec | None = None
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, populate_by_name=True)
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v: str) -> str:
+        if not v or len(v) > 120 or any(ch in v for ch in "\n\r\t"):
+            raise ConfigError("", v, "must be 1-120 characters on one line")
+        return v
+
+    @model_validator(mode="after")
+    def _geometry(self):
+        w, h = self.arena.width_m, self.arena.height_m
+        x, y = self.source.xy
+        if self.arena.map is None and not (0 <= x <= w and 0 <= y <= h):
+            raise ConfigError("source.xy", [x, y], f"outside the arena [0, {w:g}] x [0, {h:g}]")
+        r = self.swarm.release_region
+        if self.arena.map is None and not (0 <= r.xmin and r.xmax <= w and 0 <= r.ymin and r.ymax <= h):
+            raise ConfigError(
+                "swarm.release_region", list(r.as_tuple()), f"outside the arena [0, {w:g}] x [0, {h:g}]"
+            )
+        if self.mode == "hardware":
+            if self.hardware is None:
+                raise ConfigError("hardware", None, "mode 'hardware' needs a [hardware] table")
+            if len(self.swarm.robots) != 1:
+                raise ConfigError("swarm.robots", self.swarm.robots, "hardware mode runs one robot count")
+            if self.hardware.robot_ids and len(self.hardware.robot_ids) != self.swarm.robots[0]:
+                raise ConfigError(
+                    "hardware.robot_ids",
+                    self.hardware.robot_ids,
+                    f"lists {len(self.hardware.robot_ids)} robots but swarm.robots is {self.swarm.robots[0]}",
+                )
+        return self
+
+    # ----------------------------------------------------------------- derived
+    def canonical_json(self) -> str:
+        return json.dumps(self.model_dump(mode="json", by_alias=True), sort_keys=True, separators=(",", ":"))
+
+    def sha256(self) -> str:
+        return hashlib.sha256(self.canonical_json().encode()).hexdigest()
+
+    def with_repetitions(self, n: int) -> "CampaignSpec":
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ConfigError("--repeats", n, "must be an integer >= 1")
+        return self.model_copy(update={"repetitions": n})
+
+
+def _dotted(loc: tuple, inner: ConfigError | None) -> str:
+    parts: list[str] = []
+    for p in loc:
+        if isinstance(p, int):
+            parts.append(f"[{p}]")
+        elif p:
+            parts.append(("." if parts else "") + str(p))
+    if inner is not None and inner.field and not (loc and inner.field == str(loc[-1])):
+        parts.append(inner.field if inner.field.startswith("[") else "." + inner.field)
+    text = "".join(parts).lstrip(".")
+    return text.replace("schema_", "schema") or "spec"
+
+
+def _error(exc: ValidationError) -> ConfigError:
+    err = exc.errors(include_url=False)[0]
+    loc = tuple(err.get("loc", ()))
+    inner = (err.get("ctx") or {}).get("error")
+    if isinstance(inner, ConfigError):
+        return ConfigError(_dotted(loc, inner), inner.value, inner.reason)
+    msg = err.get("msg", "invalid value")
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, "):]
+    value = err.get("input")
+    if err.get("type") == "extra_forbidden":
+        msg = "unknown field"
+    elif err.get("type") == "missing":
+        msg, value = "required field is missing", None
+    # a union error names the member type in loc ("float", "literal['law']"): drop it
+    loc = tuple(p for p in loc if not (isinstance(p, str) and ("[" in p or p in ("float", "str", "int"))))
+    return ConfigError(_dotted(loc, None), value, msg)
+
+
+def spec_from_dict(data: Any) -> CampaignSpec:
+    """Validate a mapping (the parsed TOML)."""
+    if not isinstance(data, dict):
+        raise ConfigError("spec", data, "a campaign spec must be a table")
+    try:
+        return CampaignSpec.model_validate(data)
+    except ValidationError as exc:
+        raise _error(exc) from None
+
+
+def load_spec(path: str | Path) -> CampaignSpec:
+    """Read and validate a TOML campaign spec."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError("spec", str(path), "no such file") from None
+    except OSError as exc:
+        raise ConfigError("spec", str(path), f"cannot read ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ConfigError("spec", str(path), "not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError("spec", str(path), f"not valid TOML ({exc})") from None
+    return spec_from_dict(data)
