@@ -1,0 +1,7 @@
+# Example map in ROS map_server format, written by sim/maps/generate_lab.py
+image: lab.pgm
+resolution: 0.05
+origin: [0.0, 0.0, 0.0]
+negate: 0
+occupied_thresh: 0.65
+free_thresh: 0.196
