@@ -49,6 +49,15 @@ def event_all(swarm: str) -> str:
     return f"swarm/{swarm}/robots/*/event"
 
 
+def status(swarm: str, robot: str) -> str:
+    """Once a second: the agent's counters (drops by cause, overruns, running/e-stop flags)."""
+    return f"{robot_root(swarm, robot)}/status"
+
+
+def status_all(swarm: str) -> str:
+    return f"swarm/{swarm}/robots/*/status"
+
+
 def control(swarm: str) -> str:
     return f"swarm/{swarm}/control"
 

@@ -1,0 +1,87 @@
+"""The lockstep wire format between the sim server (sim/server.py) and the sim driver.
+
+Observation (server -> robot, key sim/<swarm>/robots/<robot>/obs), a msgpack map:
+    v=1, tick:int, t:float (s), pose:[x,y,theta], velocity:[v,omega], wind:[u,v] (world frame),
+    gas:float, detection:bool, swarm_size:int, faults:[str], ranges: bytes (float32 LE, inf = no
+    return), angle_min:float, angle_step:float (robot frame, rad; beam i at angle_min + i*angle_step)
+Command (robot -> server, key sim/<swarm>/robots/<robot>/cmd):
+    v=1, robot:str, tick:int (the observation it answers), lin:float (m/s), ang:float (rad/s)
+
+Both sides validate what they receive; a bad message raises BadMessage and is counted, never fatal.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from drivers.base import Command, Observation
+from swarmd.messages import BadMessage, _bool, _int, _num, _robot, _vec, pack, unpack_map
+
+MAX_BEAMS = 4096
+
+
+def encode_obs(obs: Observation) -> bytes:
+    ranges = np.asarray(obs.ranges, dtype="<f4").reshape(-1)
+    angles = np.asarray(obs.range_angles, dtype=float).reshape(-1)
+    angle_min = float(angles[0]) if angles.size else 0.0
+    angle_step = float((angles[-1] - angles[0]) / (angles.size - 1)) if angles.size > 1 else 0.0
+    body = {
+        "tick": int(obs.tick),
+        "t": float(obs.t),
+        "pose": [float(x) for x in obs.pose],
+        "velocity": [float(x) for x in obs.velocity],
+        "wind": [float(x) for x in obs.wind],
+        "gas": float(obs.gas),
+        "detection": bool(obs.detection),
+        "swarm_size": int(obs.swarm_size or 0),
+        "faults": list(obs.faults),
+        "ranges": ranges.tobytes(),
+        "angle_min": angle_min,
+        "angle_step": angle_step,
+    }
+    return pack("sim_obs", body)
+
+
+def decode_obs(payload: bytes) -> Observation:
+    d = unpack_map(payload, "sim_obs")
+    raw = d.get("ranges", b"")
+    if not isinstance(raw, (bytes, bytearray)) or len(raw) % 4 or len(raw) // 4 > MAX_BEAMS:
+        raise BadMessage("bad_field", "ranges must be float32 bytes")
+    ranges = np.frombuffer(raw, dtype="<f4").astype(float)
+    if np.any(np.isnan(ranges)) or np.any(ranges < 0):
+        raise BadMessage("bad_field", "ranges hold NaN or negative values")
+    angle_min = _num(d, "angle_min")
+    angle_step = _num(d, "angle_step")
+    faults = d.get("faults", [])
+    if not isinstance(faults, list) or len(faults) > 16 or not all(isinstance(f, str) and len(f) < 64 for f in faults):
+        raise BadMessage("bad_field", "faults must be a short list of strings")
+    return Observation(
+        t=_num(d, "t"),
+        pose=np.array(_vec(d, "pose", 3)),
+        velocity=np.array(_vec(d, "velocity", 2)),
+        wind=np.array(_vec(d, "wind", 2)),
+        gas=_num(d, "gas"),
+        detection=_bool(d, "detection"),
+        ranges=ranges,
+        range_angles=angle_min + angle_step * np.arange(ranges.size),
+        faults=tuple(faults),
+        tick=_int(d, "tick", lo=0),
+        swarm_size=_int(d, "swarm_size", lo=0),
+    )
+
+
+def encode_cmd(robot: str, tick: int, cmd: Command) -> bytes:
+    lin, ang = float(cmd.v), float(cmd.omega)
+    if not (math.isfinite(lin) and math.isfinite(ang)):
+        lin, ang = 0.0, 0.0  # never put a non-finite speed on the wire
+    return pack("sim_cmd", {"robot": robot, "tick": int(tick), "lin": lin, "ang": ang})
+
+
+def decode_cmd(payload: bytes) -> tuple[str, int, Command]:
+    d = unpack_map(payload, "sim_cmd")
+    return _robot(d), _int(d, "tick", lo=0), Command(_num(d, "lin"), _num(d, "ang"))
+
+
+__all__ = ["decode_cmd", "decode_obs", "encode_cmd", "encode_obs"]

@@ -1,0 +1,272 @@
+"""Wire messages: msgpack maps with a schema version, validated on receipt.
+
+Every message on a swarmd key is a msgpack map carrying ``"v": SCHEMA_VERSION``. Receivers call
+`decode(kind, payload)`, which returns a plain dict of checked, typed fields or raises
+`BadMessage(cause)`; the caller counts the cause in a `DropCounter` and drops the message. Nothing
+a peer sends can raise anything else. docs/protocol.md lists every kind and field.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import Counter
+from typing import Any, Callable
+
+import msgpack
+
+SCHEMA_VERSION = 1
+#: Larger payloads are dropped before unpacking (a state is ~150 B, a sim observation ~3 KB).
+MAX_PAYLOAD = {"sim_obs": 64 * 1024, "default": 8 * 1024}
+
+EVENT_KINDS = (
+    "detection", "detection_lost", "fault", "fault_cleared", "estop", "start", "stop", "reset", "params",
+    "peer_joined", "peer_lost", "hold", "resume", "shutdown", "overrun",
+)
+CONTROL_COMMANDS = ("start", "stop", "estop", "reset", "params")
+
+
+class BadMessage(Exception):
+    """A received message that is not valid; `cause` is a short counter label."""
+
+    def __init__(self, cause: str, detail: str = ""):
+        super().__init__(f"{cause}: {detail}" if detail else cause)
+        self.cause = cause
+        self.detail = detail
+
+
+class DropCounter:
+    """Thread-safe counts of dropped messages by cause (callbacks run on Zenoh threads)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._counts: Counter[str] = Counter()
+
+    def add(self, cause: str, n: int = 1) -> None:
+        with self._lock:
+            self._counts[cause] += n
+
+    def snapshot(self) -> dict[str, int]:
+        with self._lock:
+            return dict(sorted(self._counts.items()))
+
+    @property
+    def total(self) -> int:
+        with self._lock:
+            return sum(self._counts.values())
+
+
+# ---- field checkers: each returns the clean value or raises BadMessage("bad_field", name)
+
+
+def _num(d: dict, name: str, *, required: bool = True, default: float | None = None) -> float | None:
+    if name not in d:
+        if required:
+            raise BadMessage("missing_field", name)
+        return default
+    v = d[name]
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise BadMessage("bad_field", f"{name} is {type(v).__name__}, not a number")
+    v = float(v)
+    if not math.isfinite(v):
+        raise BadMessage("non_finite", name)
+    return v
+
+
+def _int(d: dict, name: str, *, required: bool = True, default: int | None = None, lo: int = -(2**62)) -> int | None:
+    if name not in d:
+        if required:
+            raise BadMessage("missing_field", name)
+        return default
+    v = d[name]
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise BadMessage("bad_field", f"{name} is {type(v).__name__}, not an integer")
+    if v < lo or v > 2**62:
+        raise BadMessage("bad_field", f"{name}={v} out of range")
+    return v
+
+
+def _vec(d: dict, name: str, n: int, *, required: bool = True) -> list[float] | None:
+    if name not in d:
+        if required:
+            raise BadMessage("missing_field", name)
+        return None
+    v = d[name]
+    if not isinstance(v, (list, tuple)) or len(v) != n:
+        raise BadMessage("bad_field", f"{name} must be a list of {n} numbers")
+    out = []
+    for x in v:
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise BadMessage("bad_field", f"{name} holds a {type(x).__name__}")
+        x = float(x)
+        if not math.isfinite(x):
+            raise BadMessage("non_finite", name)
+        out.append(x)
+    return out
+
+
+def _str(d: dict, name: str, *, required: bool = True, choices=None, max_len: int = 256) -> str | None:
+    if name not in d:
+        if required:
+            raise BadMessage("missing_field", name)
+        return None
+    v = d[name]
+    if not isinstance(v, str) or len(v) > max_len:
+        raise BadMessage("bad_field", f"{name} must be a string of at most {max_len} characters")
+    if choices is not None and v not in choices:
+        raise BadMessage("bad_field", f"{name}={v!r} is not one of {', '.join(choices)}")
+    return v
+
+
+def _bool(d: dict, name: str, *, required: bool = True, default: bool = False) -> bool:
+    if name not in d:
+        if required:
+            raise BadMessage("missing_field", name)
+        return default
+    v = d[name]
+    if not isinstance(v, bool):
+        raise BadMessage("bad_field", f"{name} must be true or false")
+    return v
+
+
+def _robot(d: dict) -> str:
+    from swarmd.keys import _ID
+
+    r = _str(d, "robot", max_len=64)
+    if not _ID.match(r):
+        raise BadMessage("bad_field", "robot id is not [A-Za-z0-9_-]{1,64}")
+    return r
+
+
+# ---- per-kind validators
+
+
+def _state(d: dict) -> dict:
+    return {
+        "robot": _robot(d),
+        "seq": _int(d, "seq", lo=0),
+        "tick": _int(d, "tick", required=False, default=-1, lo=-1),
+        "t": _num(d, "t"),
+        "pose": _vec(d, "pose", 3),
+        "wind": _vec(d, "wind", 2),
+        "gas": _num(d, "gas"),
+        "detection": _bool(d, "detection"),
+    }
+
+
+def _event(d: dict) -> dict:
+    return {
+        "robot": _robot(d),
+        "t": _num(d, "t"),
+        "kind": _str(d, "kind", choices=EVENT_KINDS),
+        "detail": _str(d, "detail", required=False, max_len=1024) or "",
+    }
+
+
+def _params(d: dict) -> dict:
+    p = d.get("params", {})
+    if not isinstance(p, dict) or len(p) > 64:
+        raise BadMessage("bad_field", "params must be a map of at most 64 entries")
+    for k, v in p.items():
+        if not isinstance(k, str) or len(k) > 64:
+            raise BadMessage("bad_field", "params keys must be short strings")
+        if isinstance(v, float) and not math.isfinite(v):
+            raise BadMessage("non_finite", f"params.{k}")
+        if not (v is None or isinstance(v, (bool, int, float, str))):
+            raise BadMessage("bad_field", f"params.{k} must be a scalar")
+    return p
+
+
+def _control(d: dict) -> dict:
+    return {
+        "cmd": _str(d, "cmd", choices=CONTROL_COMMANDS),
+        "t": _num(d, "t", required=False, default=0.0),
+        "trial": _str(d, "trial", required=False, max_len=128),
+        "params": _params(d),
+    }
+
+
+def _status(d: dict) -> dict:
+    drops = d.get("drops", {})
+    if not isinstance(drops, dict) or len(drops) > 128 or not all(
+        isinstance(k, str) and isinstance(v, int) and not isinstance(v, bool) and v >= 0 for k, v in drops.items()
+    ):
+        raise BadMessage("bad_field", "drops must be a map of cause -> count")
+    return {
+        "robot": _robot(d),
+        "t": _num(d, "t"),
+        "running": _bool(d, "running"),
+        "estop": _bool(d, "estop"),
+        "overruns": _int(d, "overruns", lo=0),
+        "loops": _int(d, "loops", lo=0),
+        "drops": drops,
+    }
+
+
+def _wind(d: dict) -> dict:
+    return {"t": _num(d, "t"), "wind": _vec(d, "wind", 2)}
+
+
+def _pose_fix(d: dict) -> dict:
+    return {"t": _num(d, "t"), "pose": _vec(d, "pose", 3)}
+
+
+VALIDATORS: dict[str, Callable[[dict], dict]] = {
+    "state": _state,
+    "event": _event,
+    "control": _control,
+    "status": _status,
+    "wind": _wind,
+    "pose_fix": _pose_fix,
+}
+
+
+def pack(kind: str, body: dict) -> bytes:
+    """Encode a message of `kind` (validated first, so we never send what we would refuse)."""
+    msg = dict(body)
+    msg["v"] = SCHEMA_VERSION
+    if kind in VALIDATORS:
+        VALIDATORS[kind](msg)
+    return msgpack.packb(msg, use_bin_type=True)
+
+
+def unpack_map(payload: bytes, kind: str = "default") -> dict:
+    """msgpack bytes -> dict with the right schema version, or BadMessage."""
+    limit = MAX_PAYLOAD.get(kind, MAX_PAYLOAD["default"])
+    if len(payload) > limit:
+        raise BadMessage("too_large", f"{len(payload)} bytes > {limit}")
+    try:
+        msg = msgpack.unpackb(payload, raw=False, strict_map_key=True, max_buffer_size=limit)
+    except Exception as exc:  # msgpack raises several types (ExtraData, FormatError, ValueError...)
+        raise BadMessage("not_msgpack", type(exc).__name__) from None
+    if not isinstance(msg, dict):
+        raise BadMessage("not_a_map", type(msg).__name__)
+    v = msg.get("v")
+    if v != SCHEMA_VERSION:
+        raise BadMessage("bad_version", repr(v)[:32])
+    return msg
+
+
+def unpack(kind: str, payload: bytes) -> dict:
+    """Decode and validate a message of `kind`; raises BadMessage(cause) and nothing else."""
+    msg = unpack_map(payload, kind)
+    try:
+        return VALIDATORS[kind](msg)
+    except BadMessage:
+        raise
+    except Exception as exc:  # defensive: a validator bug must not crash a receiver
+        raise BadMessage("invalid", type(exc).__name__) from None
+
+
+def receive(kind: str, payload: bytes, drops: DropCounter) -> dict[str, Any] | None:
+    """unpack() that counts a bad message under its cause and returns None instead of raising."""
+    try:
+        return unpack(kind, payload)
+    except BadMessage as exc:
+        drops.add(f"{kind}:{exc.cause}")
+        return None
+
+
+# Names used in the interface notes given to other modules.
+encode = pack
+decode = unpack
