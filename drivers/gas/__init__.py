@@ -1,0 +1,1 @@
+"""MOS gas sensors behind a microcontroller ADC bridge: line protocol, conversions, detection."""
