@@ -1,0 +1,81 @@
+import math
+
+import numpy as np
+import pytest
+
+from sim.config import URG_FOV_RAD
+from sim.world import World
+
+
+def _world(**arena):
+    return World({"plume": {"source_xy": [1.0, 5.0]},
+                  "arena": {"width_m": 10.0, "height_m": 10.0, **arena}}, seed=0)
+
+
+def _beam(obs, angle):
+    i = int(np.argmin(np.abs(obs.range_angles - angle)))
+    return obs.ranges[i], obs.range_angles[i]
+
+
+def test_urg_geometry():
+    w = _world()
+    w.add_robot("a", (5.0, 5.0, 0.0))
+    obs = w.observe("a")
+    assert obs.ranges.shape == (683,) and obs.range_angles.shape == (683,)
+    assert obs.range_angles[0] == pytest.approx(-URG_FOV_RAD / 2)
+    assert obs.range_angles[-1] == pytest.approx(URG_FOV_RAD / 2)
+    assert math.degrees(URG_FOV_RAD) == pytest.approx(239.77, abs=0.01)
+    assert np.diff(obs.range_angles) == pytest.approx(2 * math.pi / 1024)
+
+
+def test_wall_at_known_distance():
+    w = _world()
+    w.add_robot("a", (7.0, 5.0, 0.0))  # east wall 3 m ahead
+    obs = w.observe("a")
+    r, a = _beam(obs, 0.0)
+    assert r == pytest.approx(3.0 / math.cos(a), abs=1e-9)
+    # every beam that hits the east wall reads 3 / cos(angle) exactly
+    east = np.abs(obs.range_angles) < math.atan2(2.0, 3.0)
+    np.testing.assert_allclose(obs.ranges[east], 3.0 / np.cos(obs.range_angles[east]), rtol=1e-12)
+
+
+def test_rotated_robot_and_polygon():
+    w = _world(obstacles=[[[2.0, 8.0], [8.0, 8.0], [8.0, 9.0], [2.0, 9.0]]])
+    w.add_robot("a", (5.0, 6.0, math.pi / 2))  # facing +y, polygon face at y = 8
+    r, a = _beam(w.observe("a"), 0.0)
+    assert r == pytest.approx(2.0 / math.cos(a), abs=1e-9)
+
+
+def test_beams_hitting_nothing_read_inf():
+    w = World({"arena": {"width_m": 30.0, "height_m": 40.0}}, seed=0)
+    w.add_robot("a", (15.0, 20.0, 0.0))  # walls 15 m and 20 m away, beyond 5.6 m
+    obs = w.observe("a")
+    assert np.isinf(obs.ranges).all()
+    w.add_robot("near", (25.0, 20.0, 0.0))  # 5 m from the east wall
+    obs = w.observe("near")
+    r, _ = _beam(obs, 0.0)
+    assert r == pytest.approx(5.0)
+    assert np.isinf(_beam(obs, math.pi / 2)[0])  # north wall 20 m away
+
+
+def test_other_robot_is_seen():
+    w = World({}, seed=0)
+    w.add_robot("a", (10.0, 20.0, 0.0))
+    w.add_robot("b", (12.0, 20.0, 0.0))
+    obs = w.observe("a")
+    r, a = _beam(obs, 0.0)
+    assert a == pytest.approx(0.0)
+    assert r == pytest.approx(2.0 - 0.1, abs=1e-9)  # front of b's disc
+    hits = np.isfinite(obs.ranges)
+    # only the beams through b's disc see anything: half-angle asin(0.1/2)
+    assert np.all(np.abs(obs.range_angles[hits]) <= math.asin(0.1 / 2.0) + 1e-9)
+    assert hits.sum() >= 3
+    # b looks away from a and sees nothing; a robot behind the scanner's blind spot is not seen
+    assert np.isinf(w.observe("b").ranges).all()
+
+
+def test_range_min_gives_no_return():
+    w = World({"laser": {"range_min_m": 0.5}}, seed=0)
+    w.add_robot("a", (10.0, 20.0, 0.0))
+    w.add_robot("b", (10.3, 20.0, 0.0))
+    assert np.isinf(w.observe("a").ranges).all()
