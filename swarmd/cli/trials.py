@@ -1,0 +1,235 @@
+"""`swarm trials ...`: run, resume, show, export and report trial campaigns (docs/experiments.md)."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+from swarmd.errors import ConfigError
+
+
+def _positive_int(name: str):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be an integer >= 1") from None
+        if v < 1:
+            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be an integer >= 1")
+        return v
+
+    return parse
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("trials", help="run trial campaigns and report their success rates")
+    sub = p.add_subparsers(dest="trials_command", metavar="ACTION")
+    sub.required = True
+
+    run = sub.add_parser("run", help="plan a campaign from a TOML spec and run every trial")
+    run.add_argument("spec", help="campaign spec (TOML), e.g. experiments/paper-4.1.4.toml")
+    run.add_argument("--db", required=True, help="results SQLite file (created if missing)")
+    run.add_argument("--repeats", type=_positive_int("--repeats"), help="override the spec's repetitions")
+    run.add_argument("--limit", type=_positive_int("--limit"), help="run at most this many trials, then stop")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument("--verbose", action="store_true", help="show the simulator's and agents' output")
+    run.set_defaults(func=cmd_run)
+
+    res = sub.add_parser("resume", help="finish an interrupted campaign (every trial not done, once)")
+    res.add_argument("--db", required=True)
+    res.add_argument("--campaign", type=_positive_int("--campaign"), help="campaign id (default: the unfinished one)")
+    res.add_argument("--limit", type=_positive_int("--limit"))
+    res.add_argument("--no-progress", action="store_true")
+    res.add_argument("--verbose", action="store_true")
+    res.set_defaults(func=cmd_resume)
+
+    check = sub.add_parser("check", help="validate a spec and print its plan without running anything")
+    check.add_argument("spec")
+    check.add_argument("--repeats", type=_positive_int("--repeats"))
+    check.set_defaults(func=cmd_check)
+
+    show = sub.add_parser("show", help="print the campaigns, or a campaign's success table or trials")
+    show.add_argument("--db", required=True)
+    show.add_argument("--campaign", type=_positive_int("--campaign"))
+    show.add_argument("--trials", action="store_true", help="one line per trial instead of per configuration")
+    show.add_argument("--list", action="store_true", help="list the campaigns in the database")
+    show.set_defaults(func=cmd_show)
+
+    exp = sub.add_parser("export", help="write a campaign's trials (or one trajectory) as CSV")
+    exp.add_argument("--db", required=True)
+    exp.add_argument("--campaign", type=_positive_int("--campaign"))
+    exp.add_argument("--csv", nargs="?", const="-", default="-", metavar="FILE", help="output file (default stdout)")
+    exp.add_argument("--trajectory", type=_positive_int("--trajectory"), metavar="TRIAL_ID",
+                     help="export this trial's trajectory instead")
+    exp.set_defaults(func=cmd_export)
+
+    rep = sub.add_parser("report", help="success rates with 95%% Wilson intervals, tables and plots")
+    rep.add_argument("--db", required=True)
+    rep.add_argument("--campaign", type=_positive_int("--campaign"))
+    rep.add_argument("--out", help="directory for table.{json,csv,md} and the PNG plots")
+    rep.add_argument("--json", action="store_true", help="print the table as JSON on stdout")
+    rep.set_defaults(func=cmd_report)
+
+
+# ---------------------------------------------------------------- helpers
+def _store(path: str, must_exist: bool = True):
+    from swarmd.supervisor.records import CampaignStore
+
+    if must_exist and not Path(path).is_file():
+        raise ConfigError("--db", path, "no such file")
+    return CampaignStore(path)
+
+
+def _execute(store, campaign_id: int, spec, args) -> int:
+    from swarmd.supervisor.campaign import execute
+    from swarmd.supervisor.runner import make_runner
+
+    runner = make_runner(spec, store, quiet=not args.verbose)
+    try:
+        counts = execute(store, campaign_id, runner, progress=not args.no_progress, limit=args.limit)
+    finally:
+        runner.close()
+    print(f"campaign {campaign_id}: {counts['done']}/{counts['total']} trials done, "
+          f"{counts['successes']} successes", file=sys.stderr)
+    for tid, msg in counts["failed"].items():
+        print(f"  trial {tid} not done: {msg}", file=sys.stderr)
+    if counts["done"] < counts["total"]:
+        print(f"  finish with: swarm trials resume --db {store.path}", file=sys.stderr)
+        return 130 if counts["interrupted"] else (1 if counts["failed"] else 0)
+    return 0
+
+
+# ---------------------------------------------------------------- commands
+def cmd_check(args) -> int:
+    from swarmd.supervisor.plan import configurations
+    from swarmd.supervisor.runner import check_worlds
+    from swarmd.supervisor.spec import load_spec
+
+    spec = load_spec(args.spec)
+    if args.repeats:
+        spec = spec.with_repetitions(args.repeats)
+    if spec.mode == "sim":
+        check_worlds(spec)
+    configs = configurations(spec)
+    print(f"{spec.name}: {len(configs)} configurations x {spec.repetitions} repetitions = "
+          f"{len(configs) * spec.repetitions} trials ({spec.mode})")
+    for c in configs:
+        print(f"  {c.key}  (D1 = {c.d1_m:.3f} m)")
+    return 0
+
+
+def cmd_run(args) -> int:
+    from swarmd.supervisor.records import StoreLock
+    from swarmd.supervisor.runner import check_worlds
+    from swarmd.supervisor.spec import load_spec
+
+    spec = load_spec(args.spec)
+    if args.repeats:
+        spec = spec.with_repetitions(args.repeats)
+    if spec.mode == "sim":
+        check_worlds(spec)
+    with StoreLock(args.db), _store(args.db, must_exist=False) as store:
+        for camp in store.unfinished():
+            if camp["spec_sha256"] == spec.sha256():
+                raise ConfigError("--db", args.db, f"campaign {camp['id']} ({camp['name']}) with this spec is "
+                                  f"unfinished: continue it with `swarm trials resume --db {args.db}`")
+        cid = store.create_campaign(spec, Path(args.spec).read_text())
+        print(f"campaign {cid}: {spec.name}, {store.counts(cid)['total']} trials planned in {args.db}", file=sys.stderr)
+        return _execute(store, cid, spec, args)
+
+
+def cmd_resume(args) -> int:
+    from swarmd.supervisor.records import StoreLock
+
+    with StoreLock(args.db), _store(args.db) as store:
+        if args.campaign is not None:
+            camp = store.campaign(args.campaign)
+        else:
+            unfinished = store.unfinished()
+            if not unfinished:
+                print(f"every campaign in {args.db} is finished", file=sys.stderr)
+                return 0
+            if len(unfinished) > 1:
+                ids = ", ".join(str(c["id"]) for c in unfinished)
+                raise ConfigError("--campaign", None, f"several unfinished campaigns ({ids}): name one")
+            camp = unfinished[0]
+        spec = store.spec_of(camp["id"])
+        counts = store.counts(camp["id"])
+        print(f"campaign {camp['id']}: {camp['name']}, resuming with {counts['total'] - counts['done']} of "
+              f"{counts['total']} trials to run", file=sys.stderr)
+        return _execute(store, camp["id"], spec, args)
+
+
+def _print_rows(header: list[str], rows: list[list]) -> None:
+    text = [[("" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))) for v in r] for r in rows]
+    widths = [max(len(h), *(len(r[i]) for r in text)) if text else len(h) for i, h in enumerate(header)]
+    print("  ".join(h.ljust(w) for h, w in zip(header, widths)))
+    for r in text:
+        print("  ".join(v.ljust(w) for v, w in zip(r, widths)))
+
+
+def cmd_show(args) -> int:
+    from swarmd.supervisor.report import success_table
+
+    with _store(args.db) as store:
+        if args.list:
+            rows = [[c["id"], c["name"], c["mode"], c["status"], f"{c['n_done']}/{c['n_trials']}", c["n_success"]]
+                    for c in store.campaigns()]
+            _print_rows(["id", "name", "mode", "status", "done", "successes"], rows)
+            return 0
+        camp = store.campaign(args.campaign)
+        counts = store.counts(camp["id"])
+        print(f"campaign {camp['id']}: {camp['name']} [{camp['status']}] {counts['done']}/{counts['total']} done, "
+              f"{counts['successes']} successes")
+        if args.trials:
+            cols = ["id", "config_key", "repetition", "status", "success", "established", "time_to_formation_s",
+                    "first_detection_s", "detecting_robot", "formation_error", "collisions", "dropped_messages"]
+            _print_rows(cols, [[r[c] for c in cols] for r in store.trials(camp["id"])])
+            return 0
+        table = success_table(store.iter_trials_for_stats(camp["id"]))
+        _print_rows(
+            ["plume", "wind", "robots", "formation", "D1_m", "law", "trials", "successes", "rate", "ci_low", "ci_high"],
+            [[r["plume"], r["wind_mps"], r["robots"], r["formation"], r["d1_m"], "yes" if r["d1_is_law"] else "",
+              r["trials"], r["successes"], r["rate"], r["ci_low"], r["ci_high"]] for r in table],
+        )
+    return 0
+
+
+def cmd_export(args) -> int:
+    from swarmd.supervisor.records import export_rows
+
+    with _store(args.db) as store:
+        if args.trajectory is not None:
+            rows = store.trajectory(args.trajectory)
+            header = ["tick", "t", "robot", "x", "y", "theta", "gas", "detection"]
+            data = [list(r) for r in rows]
+        else:
+            camp = store.campaign(args.campaign)
+            header, data = export_rows(store.trials(camp["id"]))
+        out = sys.stdout if args.csv == "-" else open(args.csv, "w", newline="")
+        try:
+            w = csv.writer(out)
+            w.writerow(header)
+            w.writerows(data)
+        finally:
+            if out is not sys.stdout:
+                out.close()
+    return 0
+
+
+def cmd_report(args) -> int:
+    from swarmd.supervisor.report import success_table, table_json, write_report
+
+    if not args.out and not args.json:
+        raise ConfigError("--out", None, "give --out DIR, --json, or both")
+    with _store(args.db) as store:
+        camp = store.campaign(args.campaign)
+        if args.out:
+            written = write_report(store, camp["id"], args.out)
+            print(f"wrote {args.out}/table.{{json,csv,md}} and {len(written['plots'])} plots", file=sys.stderr)
+        if args.json:
+            print(table_json(success_table(store.iter_trials_for_stats(camp["id"]))))
+    return 0

@@ -1,0 +1,140 @@
+"""The simulated-swarm runner: every trial through the real system (sim server + swarmd agents,
+commanded over Zenoh), via the launcher of the `sim` package.
+
+One SimSwarm (server and N agent processes) is kept open across trials with the same robot count:
+a reset between trials costs far less than relaunching N Python processes and Zenoh sessions.
+A trial that raises closes the swarm (`recover`) and the next trial relaunches it.
+
+`swarmd` never imports `sim` at module level (DESIGN.md dependency direction); the launcher is
+looked up when a simulated campaign actually runs.
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from typing import Any
+
+from swarmd.errors import ConfigError
+from swarmd.supervisor.established import decide_success
+from swarmd.supervisor.records import TrialResult, TrialRow
+from swarmd.supervisor.spec import CampaignSpec
+
+
+def _launcher():
+    try:
+        return importlib.import_module("sim.launcher")
+    except ImportError as exc:
+        raise ConfigError("mode", "sim", f"the simulator launcher is not installed ({exc})") from None
+
+
+def check_worlds(spec: CampaignSpec) -> None:
+    """Validate every configuration's world against the simulator's WorldConfig before planning."""
+    from swarmd.supervisor.plan import configurations, world_overrides
+
+    try:
+        config_mod = importlib.import_module("sim.config")
+    except ImportError:
+        return
+    for config in configurations(spec):
+        try:
+            config_mod.WorldConfig.model_validate(world_overrides(spec, config))
+        except ConfigError as exc:
+            raise ConfigError(f"world ({config.key}): {exc.field}", exc.value, exc.reason) from None
+
+
+def result_from_outcome(outcome: dict[str, Any], time_limit_s: float, stride: int = 1) -> TrialResult:
+    """A launcher outcome dict -> TrialResult; success by the spec's rule (established.py)."""
+    established = bool(outcome.get("established"))
+    t_form = outcome.get("time_to_formation_s")
+    first = outcome.get("first_detection") or None
+    first_s = None if first is None else float(first["t_s"])
+    success = decide_success(established, t_form, first_s, time_limit_s)
+    traj = outcome.get("trajectory") or []
+    if stride > 1 and traj:
+        traj = [r for r in traj if int(r[0]) % stride == 0]
+    kept = {k: v for k, v in outcome.items() if k != "trajectory"}
+    kept["launcher_detected_within_limit"] = outcome.get("detected_within_limit")
+    return TrialResult(
+        success=success, established=established,
+        time_to_formation_s=None if t_form is None else float(t_form),
+        first_detection_s=first_s, detecting_robot=None if first is None else str(first.get("robot")),
+        formation_error=outcome.get("formation_error"), collisions=int(outcome.get("collisions") or 0),
+        dropped_messages=int(outcome.get("dropped_messages") or 0),
+        faults=[str(f) for f in outcome.get("faults") or []],
+        sim_seconds=outcome.get("sim_seconds"), wall_seconds=float(outcome.get("wall_seconds") or 0.0),
+        outcome=kept, trajectory=[_traj_row(r) for r in traj],
+    )
+
+
+def _traj_row(r) -> tuple:
+    if isinstance(r, dict):
+        return (r["tick"], r["t"], r["robot"], r["x"], r["y"], r["theta"], r.get("gas"), r.get("detection"))
+    return tuple(r)
+
+
+class SimRunner:
+    def __init__(self, spec: CampaignSpec, quiet: bool = True):
+        self.spec = spec
+        self.quiet = quiet
+        self._swarm = None
+        self._robots: int | None = None
+        self.launches = 0
+
+    def _ensure(self, trial: TrialRow):
+        if self._swarm is not None and self._robots == trial.robots:
+            return self._swarm
+        self.close()
+        launcher = _launcher()
+        swarm = launcher.SimSwarm(n_robots=trial.robots, world=trial.params["world"], law=trial.params["law"],
+                                  seed=self.spec.master_seed, quiet=self.quiet,
+                                  **self._extra_kwargs(launcher))
+        self._swarm = swarm.__enter__()
+        self._robots = trial.robots
+        self.launches += 1
+        return self._swarm
+
+    def _extra_kwargs(self, launcher) -> dict:
+        """Optional launcher arguments, passed only when the launcher takes them."""
+        import inspect
+
+        sig = inspect.signature(launcher.SimSwarm)
+        extra: dict = {}
+        if "control" in sig.parameters and self.spec.swarm.control:
+            extra["control"] = dict(self.spec.swarm.control)
+        return extra
+
+    def run(self, trial: TrialRow, attempt: int) -> TrialResult:
+        launcher = _launcher()
+        swarm = self._ensure(trial)
+        p = trial.params
+        setup_kwargs = dict(
+            seed=int(trial.seed), formation=trial.formation, d1_m=p["d1_m"], world=p["world"],
+            release_region=tuple(p["release_region"]), time_limit_s=float(p["time_limit_s"]),
+            max_formation_s=float(p["max_formation_s"]), record_trajectory=bool(p["record_trajectory"]),
+        )
+        import inspect
+
+        fields = inspect.signature(launcher.TrialSetup).parameters
+        if "established" in fields:
+            setup_kwargs["established"] = dict(p["established"])
+        started = time.monotonic()
+        outcome = swarm.run_trial(launcher.TrialSetup(**setup_kwargs))
+        outcome.setdefault("wall_seconds", time.monotonic() - started)
+        return result_from_outcome(outcome, float(p["time_limit_s"]), int(p.get("trajectory_stride", 1)))
+
+    def recover(self) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._swarm is not None:
+            swarm, self._swarm, self._robots = self._swarm, None, None
+            swarm.__exit__(None, None, None)
+
+
+def make_runner(spec: CampaignSpec, store, quiet: bool = True, operator=None):
+    if spec.mode == "hardware":
+        from swarmd.supervisor.hardware import HardwareRunner, console_operator
+
+        return HardwareRunner(spec, store, operator=operator or console_operator)
+    return SimRunner(spec, quiet=quiet)
