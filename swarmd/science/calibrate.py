@@ -22,7 +22,7 @@ from swarmd.science.sweep import SweepSpec, run_sweep
 
 CALIBRATION_WINDS_MPS = (0.1, 0.2, 0.5, 1.0, 2.0, 4.0, 8.0, 15.0)
 CALIBRATION_SENSORS = (3, 8, 16)
-CALIBRATION_K = (25.0, 35.0, 45.0, 60.0, 100.0, 1e5)
+CALIBRATION_K = (25.0, 35.0, 40.0, 45.0, 50.0, 55.0, 60.0, 100.0, 1e5)
 
 
 def calibrate(k_values=CALIBRATION_K, winds=CALIBRATION_WINDS_MPS, sensors=CALIBRATION_SENSORS,

@@ -25,8 +25,10 @@ from swarmd.errors import ConfigError
 from swarmd.science.detection import combined_probability, detection_probability, log_detection_probability
 from swarmd.science.dispersion import parse_stability
 
-#: Sensitivity k in m^3/g (for Q in g/s) that reproduces the paper's spacing law; see docs/science.md.
-DEFAULT_K_M3PG = 100.0
+#: Sensitivity k in m^3/g (for Q in g/s). 50 gives the smallest mean squared difference between
+#: our sweep's mean optimal spacing and the paper's eq 9 (python -m swarmd.science.calibrate);
+#: see docs/science.md.
+DEFAULT_K_M3PG = 50.0
 #: The value printed in section 2.3 of the paper (k = 1e5); taken literally it does not reproduce Figs 7-9.
 PAPER_K_M3PG = 1e5
 DEFAULT_Q_GPS = 0.01

@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 from scipy.optimize import curve_fit
 
 from swarmd.errors import ConfigError
 from swarmd.law import EQ9, SpacingLaw
+
+#: The law fitted by the full sweep, shipped as package data (see docs/science.md).
+FITTED_LAW_PATH = Path(__file__).resolve().parent.parent / "data" / "law-fitted.json"
 
 
 def law_form(u, a, b, c, d):
@@ -58,3 +62,31 @@ def fit_law(records, source: str = "fitted", meta: dict | None = None) -> Spacin
         # A law that gives D1 <= 0 cannot be loaded by a robot; say so rather than ship it.
         raise ConfigError("fit", [a, b, c, d], f"the fitted law gives D1 <= 0 ({lo:.3f} m) in its wind range")
     return law
+
+
+def dependence_summary(records) -> list[dict]:
+    """Per wind: how much the optimal spacing moves with N and with the class (Conclusion 2).
+
+    spread_over_n_m      largest (max - min over N) among the classes
+    spread_over_class_m  largest (max - min over the classes) among the sensor counts
+    """
+    by_wind: dict[float, list[dict]] = defaultdict(list)
+    for r in records:
+        by_wind[float(r["wind_mps"])].append(r)
+    out = []
+    for u in sorted(by_wind):
+        rs = by_wind[u]
+        per_class: dict[str, list[float]] = defaultdict(list)
+        per_n: dict[int, list[float]] = defaultdict(list)
+        for r in rs:
+            per_class[r["stability"]].append(float(r["spacing_m"]))
+            per_n[int(r["sensors"])].append(float(r["spacing_m"]))
+        spacings = [float(r["spacing_m"]) for r in rs]
+        out.append({
+            "wind_mps": u,
+            "mean_spacing_m": float(np.mean(spacings)),
+            "spread_over_n_m": float(max(max(v) - min(v) for v in per_class.values())),
+            "spread_over_class_m": float(max(max(v) - min(v) for v in per_n.values())),
+            "class_means_m": {k: float(np.mean(v)) for k, v in per_class.items()},
+        })
+    return out
