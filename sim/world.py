@@ -69,11 +69,11 @@ class World:
         self.cfg = WorldConfig.model_validate(cfg)
         self.dt = float(self.cfg.dt)
         self.arena = Arena.from_config(self.cfg.arena)
-        if self.arena.inside_obstacle(np.array([self.cfg.plume.source_xy]))[0]:
-            raise ConfigError("plume.source_xy", list(self.cfg.plume.source_xy),
-                              "the source is outside the arena or inside an obstacle")
         bounds = (0.0, self.arena.width, 0.0, self.arena.height)
         self.plume = make_plume(self.cfg.plume, bounds)
+        if self.arena.inside_obstacle(self.plume.source_xy[None])[0]:
+            raise ConfigError("plume.source_xy", self.plume.source_xy.tolist(),
+                              "the source is outside the arena or inside an obstacle")
         self.wind = Wind.from_config(self.cfg.wind)
         if self.cfg.wind.source == "plume" and self.plume.wind_at(np.zeros((1, 2))) is None:
             raise ConfigError("wind.source", "plume", "the plume model carries no wind grids")
