@@ -55,7 +55,7 @@ def table_markdown(table: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _plot_group(table: list[dict], title: str, out: Path) -> Path:
+def _plot_group(table: list[dict], title: str, out: Path, law_d1: float | None = None) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -63,7 +63,8 @@ def _plot_group(table: list[dict], title: str, out: Path) -> Path:
 
     formations = [f for f in ("line", "hyperball") if any(r["formation"] == f for r in table)]
     fig, axes = plt.subplots(1, len(formations), figsize=(5.2 * len(formations), 4.0), sharey=True, squeeze=False)
-    law_d1 = next((r["d1_m"] for r in table if r["d1_is_law"]), None)
+    if law_d1 is None:
+        law_d1 = next((r["d1_m"] for r in table if r["d1_is_law"]), None)
     for ax, formation, letter in zip(axes[0], formations, "ABCD"):
         rows = sorted((r for r in table if r["formation"] == formation), key=lambda r: r["d1_m"])
         x = [r["d1_m"] for r in rows]
@@ -90,8 +91,11 @@ def _plot_group(table: list[dict], title: str, out: Path) -> Path:
     return out
 
 
-def plot_success(table: list[dict], out_dir: str | Path, prefix: str = "success") -> list[Path]:
-    """One PNG per (plume, wind, robots): success rate vs D1, line (A) and hyperball (B)."""
+def plot_success(table: list[dict], out_dir: str | Path, prefix: str = "success", law=None) -> list[Path]:
+    """One PNG per (plume, wind, robots): success rate vs D1, line (A) and hyperball (B), with the
+    law's D1 at that wind (a SpacingLaw, eq 9 by default) marked by a dashed line."""
+    if law is None:
+        from swarmd.law import EQ9 as law
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     groups: dict[tuple, list[dict]] = defaultdict(list)
@@ -102,7 +106,8 @@ def plot_success(table: list[dict], out_dir: str | Path, prefix: str = "success"
     for (plume, wind, robots), rows in sorted(groups.items()):
         name = f"{prefix}_{plume}_U{wind:g}_N{robots}.png"
         title = f"{plume} plume, wind {wind:g} m/s, {robots} robots: detection success vs D1"
-        paths.append(_plot_group(rows, title, out_dir / name))
+        law_d1 = law.d1(min(max(wind, law.wind_min_mps), law.wind_max_mps))
+        paths.append(_plot_group(rows, title, out_dir / name, law_d1))
     return paths
 
 
@@ -122,5 +127,7 @@ def write_report(store: CampaignStore, campaign_id: int, out_dir: str | Path) ->
     header = (f"# Campaign {camp['name']} (id {campaign_id})\n\n{counts['done']} of {counts['total']} trials done, "
               f"{counts['successes']} successes. Master seed {camp['master_seed']}.\n\n")
     (out_dir / "table.md").write_text(header + table_markdown(table))
-    plots = plot_success(table, out_dir)
+    from swarmd.law import resolve_law
+
+    plots = plot_success(table, out_dir, law=resolve_law(store.spec_of(campaign_id).swarm.law))
     return {"table": table, "plots": [str(p) for p in plots], "out": str(out_dir)}
