@@ -441,6 +441,7 @@ class ScipConnection:
         self.parser = ScipParser(max_line)
         self.pending: Echo | None = None
         self.stream: tuple | None = None
+        self.stream_forever = False
 
     def send(self, line: bytes) -> bytes:
         echo = Echo.parse(line.rstrip(b"\r\n"))
@@ -460,6 +461,7 @@ class ScipConnection:
                 self.pending = None
                 if echo.code in ("MD", "MS") and ev.status == "00":
                     self.stream = echo.stream_key()
+                    self.stream_forever = echo.remaining == 0
                 elif echo.code in ("QT", "RS"):
                     self.stream = None
                 if echo.code in ("MD", "MS") and ev.status == "99":
@@ -467,7 +469,9 @@ class ScipConnection:
                 out.append(ev)
             elif (self.stream is not None and echo.code in ("MD", "MS")
                   and echo.stream_key() == self.stream):
-                if ev.remaining == 0 or ev.status not in ("99", "00"):
+                # The last scan of a finite stream echoes remaining 0; a stream asked for with
+                # 00 scans runs until QT and echoes 00 on every scan.
+                if (ev.remaining == 0 and not self.stream_forever) or ev.status not in ("99", "00"):
                     self.stream = None  # last scan, or the stream ended on an error
                 out.append(ev)
             else:

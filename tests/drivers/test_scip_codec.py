@@ -225,6 +225,21 @@ def test_md_stream_with_remaining_counter():
     assert isinstance(late, scip.StaleReply)
 
 
+def test_md_stream_forever_keeps_running_until_qt():
+    conn = scip.ScipConnection()
+    cmd = scip.parse_command(conn.send(scip.md(44, 725, 1, 0, 0)))
+    data = scip.encode_status_reply(cmd.raw, "00")
+    values = np.full(682, 1500)
+    # an endless stream echoes remaining 00 on every scan
+    data += b"".join(scip.encode_data_reply(scip.md_echo(cmd, 0), values, t, status="99") for t in range(5))
+    events = conn.receive(data)
+    assert all(isinstance(e, scip.ScanReply) for e in events[1:]) and len(events) == 6
+    assert conn.stream is not None
+    conn.send(scip.qt())
+    (qt,) = conn.receive(scip.encode_status_reply("QT", "00"))
+    assert qt.ok and conn.stream is None
+
+
 def test_late_reply_for_another_tag_is_not_taken():
     conn = scip.ScipConnection()
     conn.send(scip.gd(44, 725, 1, tag="b"))
