@@ -236,7 +236,7 @@ def unpack_map(payload: bytes, kind: str = "default") -> dict:
     if len(payload) > limit:
         raise BadMessage("too_large", f"{len(payload)} bytes > {limit}")
     try:
-        msg = msgpack.unpackb(payload, raw=False, strict_map_key=True, max_buffer_size=limit)
+        msg = msgpack.unpackb(payload, raw=False, strict_map_key=True)
     except Exception as exc:  # msgpack raises several types (ExtraData, FormatError, ValueError...)
         raise BadMessage("not_msgpack", type(exc).__name__) from None
     if not isinstance(msg, dict):

@@ -99,8 +99,9 @@ class Controller:
         angles = np.asarray(obs.range_angles, dtype=float).reshape(-1)
         if ranges.shape != angles.shape:
             raise ConfigError("obs.ranges", ranges.shape, f"beam count differs from range_angles {angles.shape}")
+        c1 = p.c1 / max(1, ranges.size) if p.obstacle_per_beam else p.c1
         f_obs = obstacle_force(
-            ranges, angles, theta, p.c1, p.n_obs, p.robot_radius_m, p.obstacle_influence_m, p.min_clearance_m
+            ranges, angles, theta, c1, p.n_obs, p.robot_radius_m, p.obstacle_influence_m, p.min_clearance_m
         )
         f_goal = upwind_force(f_cr, wind, p.f_th, p.alpha, p.upwind)
         f_total = f_cr + f_obs + f_goal  # eq 18

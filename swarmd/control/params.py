@@ -75,7 +75,10 @@ class ControlParams(BaseModel):
     # --- obstacles (eq 16) ---
     c1: float = Field(default=1.0, gt=0)
     n_obs: int = Field(default=2, ge=2)
-    obstacle_influence_m: float | None = Field(default=0.5, gt=0)  # clearance; None = no cut-off
+    obstacle_influence_m: float | None = Field(default=0.15, gt=0)  # clearance; None = no cut-off
+    #: divide eq 16's sum by the number of beams M, so c1 = 1 (section 4.1.3) means the same for
+    #: a 5-sensor ring and a 682-beam URG (unnormalised, the URG's force swamps eqs 12-13)
+    obstacle_per_beam: bool = True
     min_clearance_m: float = Field(default=0.01, gt=0)  # floor of |d| in eq 16 (bounded force)
     robot_radius_m: float = Field(default=0.17, ge=0)  # Roomba: ranges are from the robot centre
 

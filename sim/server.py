@@ -1,0 +1,192 @@
+"""The lockstep sim server: owns the World and the clock, serves robots over Zenoh.
+
+One tick:  publish every live robot's observation (sim/<s>/robots/<r>/obs) -> wait until every
+live robot has answered with its command for that tick (sim/<s>/robots/<r>/cmd) -> World.step.
+The server never tells a robot who its neighbours are: robots exchange states among themselves on
+the swarm keys, exactly as on hardware. A robot whose liveliness token disappears is removed from
+the world at the next tick boundary and recorded in `lost`; the others go on.
+
+The server's Zenoh session is normally the router the agents connect to (mode "router",
+listening on an explicit loopback endpoint), so one process is the whole infrastructure.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+import zenoh
+
+from drivers.base import STOP, Command
+from drivers.sim_protocol import decode_cmd, encode_obs
+from sim.world import World
+from swarmd import keys
+from swarmd.bus import publisher
+from swarmd.messages import BadMessage, DropCounter, pack, receive
+
+log = logging.getLogger("sim.server")
+
+
+class SimServer:
+    def __init__(self, session, swarm_id: str, cmd_timeout_s: float = 10.0):
+        self.session = session
+        self.swarm = swarm_id
+        self.cmd_timeout_s = cmd_timeout_s
+        self.drops = DropCounter()
+        self.world: World | None = None
+        self._cond = threading.Condition()
+        self._cmds: dict[str, Command] = {}
+        self._waiting_tick: int | None = None
+        self._alive: set[str] = set()
+        self._dead: set[str] = set()
+        self.lost: list[dict] = []  # {"robot", "t_s", "tick"} of robots that died during a run
+        self.late_ticks = 0  # ticks that went on without some robot's command (timeout)
+        self.events: list[dict] = []  # every agent event received (validated), in arrival order
+        self.status: dict[str, dict] = {}  # latest status message per robot
+        self._pubs: dict[str, object] = {}
+        self._subs = [
+            session.declare_subscriber(keys.sim_cmd_all(swarm_id), self._on_cmd),
+            session.declare_subscriber(keys.event_all(swarm_id), self._on_event),
+            session.declare_subscriber(keys.status_all(swarm_id), self._on_status),
+            session.liveliness().declare_subscriber(keys.liveliness_all(swarm_id), self._on_token, history=True),
+        ]
+        self._control_pub = publisher(session, keys.control(swarm_id))
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_cmd(self, sample) -> None:
+        try:
+            robot, tick, cmd = decode_cmd(sample.payload.to_bytes())
+        except BadMessage as exc:
+            self.drops.add(f"sim_cmd:{exc.cause}")
+            return
+        if keys.robot_of(str(sample.key_expr)) != robot:
+            self.drops.add("sim_cmd:key_mismatch")
+            return
+        with self._cond:
+            if tick != self._waiting_tick:
+                self.drops.add("sim_cmd:stale_tick")
+                return
+            self._cmds[robot] = cmd
+            self._cond.notify_all()
+
+    def _on_event(self, sample) -> None:
+        ev = receive("event", sample.payload.to_bytes(), self.drops)
+        if ev is not None:
+            with self._cond:
+                self.events.append(ev)
+                self._cond.notify_all()
+
+    def _on_status(self, sample) -> None:
+        st = receive("status", sample.payload.to_bytes(), self.drops)
+        if st is not None:
+            self.status[st["robot"]] = st
+
+    def _on_token(self, sample) -> None:
+        robot = keys.robot_of(str(sample.key_expr))
+        if robot is None or str(sample.key_expr) != keys.liveliness(self.swarm, robot):
+            return
+        with self._cond:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive.add(robot)
+                self._dead.discard(robot)
+            else:
+                self._alive.discard(robot)
+                self._dead.add(robot)
+            self._cond.notify_all()
+
+    # ------------------------------------------------------------------ waiting helpers
+    def alive(self) -> set[str]:
+        with self._cond:
+            return set(self._alive)
+
+    def wait_for_robots(self, robots, timeout_s: float, is_running=None) -> set[str]:
+        """Block until every robot in `robots` holds a liveliness token; returns the missing ones."""
+        want = set(robots)
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while not want <= self._alive:
+                left = deadline - time.monotonic()
+                if left <= 0 or (is_running is not None and not is_running()):
+                    break
+                self._cond.wait(min(left, 0.2))
+            return want - self._alive
+
+    def control(self, cmd: str, params: dict | None = None, trial: str = "") -> None:
+        """Publish a control message to every agent (swarm/<s>/control)."""
+        body = {"cmd": cmd, "t": time.time(), "params": params or {}}
+        if trial:
+            body["trial"] = trial
+        self._control_pub.put(pack("control", body))
+
+    def wait_events(self, kind: str, detail: str, robots, timeout_s: float) -> set[str]:
+        """Block until every robot in `robots` published event `kind` with `detail`; returns the missing."""
+        want = set(robots)
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while True:
+                seen = {e["robot"] for e in self.events if e["kind"] == kind and e["detail"] == detail}
+                missing = want - seen - self._dead
+                left = deadline - time.monotonic()
+                if not missing or left <= 0:
+                    return missing
+                self._cond.wait(min(left, 0.2))
+
+    # ------------------------------------------------------------------ the clock
+    def set_world(self, world: World) -> None:
+        self.world = world
+
+    def _obs_pub(self, robot: str):
+        pub = self._pubs.get(robot)
+        if pub is None:
+            pub = self._pubs[robot] = publisher(self.session, keys.sim_obs(self.swarm, robot))
+        return pub
+
+    def _reap(self) -> None:
+        """Remove robots whose agents died (token gone) from the world."""
+        w = self.world
+        with self._cond:
+            dead = [r for r in w.robot_ids if r in self._dead]
+        for r in dead:
+            w.remove_robot(r)
+            self.lost.append({"robot": r, "t_s": w.t, "tick": w.tick})
+            log.warning("robot %s lost at t=%.1f s (liveliness token gone); removed from the world", r, w.t)
+
+    def tick(self, observations: dict | None = None) -> dict[str, Command]:
+        """Run one lockstep tick; returns the commands applied. `observations`, if given, is filled
+        with the observation each robot was sent (for logging)."""
+        w = self.world
+        self._reap()
+        robots = w.robot_ids
+        with self._cond:
+            self._cmds = {}
+            self._waiting_tick = w.tick
+        for r in robots:
+            obs = w.observe(r)
+            if observations is not None:
+                observations[r] = obs
+            self._obs_pub(r).put(encode_obs(obs))
+        deadline = time.monotonic() + self.cmd_timeout_s
+        with self._cond:
+            while True:
+                pending = [r for r in robots if r not in self._cmds and r not in self._dead]
+                left = deadline - time.monotonic()
+                if not pending or left <= 0:
+                    break
+                self._cond.wait(min(left, 0.5))
+            if pending:
+                self.late_ticks += 1
+                log.warning("tick %d: no command from %s within %.1f s; they stand still",
+                            w.tick, ",".join(pending), self.cmd_timeout_s)
+            cmds = {r: self._cmds.get(r, STOP) for r in robots if r in w.robot_ids}
+            self._waiting_tick = None
+        w.step(cmds)
+        return cmds
+
+    def close(self) -> None:
+        for s in self._subs:
+            try:
+                s.undeclare()
+            except Exception:
+                pass
+        self._subs = []
