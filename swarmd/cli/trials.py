@@ -233,3 +233,29 @@ def cmd_report(args) -> int:
         if args.json:
             print(table_json(success_table(store.iter_trials_for_stats(camp["id"]))))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m swarmd.cli.trials ACTION ...` = `swarm trials ACTION ...` (same errors, same exits)."""
+    from swarmd.cli.main import _Parser
+    from swarmd.errors import SwarmdError
+
+    parser = _Parser(prog="swarm")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    register(sub)
+    args = parser.parse_args(["trials", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        return int(args.func(args) or 0)
+    except ConfigError as exc:
+        print(f"swarm trials: error: {exc}", file=sys.stderr)
+        return 2
+    except SwarmdError as exc:
+        print(f"swarm trials: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("swarm trials: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,18 +1,19 @@
 """When is a formation "established", and did a trial succeed?
 
-The definition (docs/experiments.md), with the metrics of swarmd.control.formation_error:
+The definition (docs/experiments.md); it is the same rule the simulator's launcher applies, so a
+real-robot campaign and a simulated one count alike. With the metrics of
+swarmd.control.formation_error, checked twice a second:
 
-* line: the along-wind spread of the swarm is at most ``spread_max_d1`` x D1 AND the mean
-  relative gap error (mean_k |g_k - D1| / D1) is at most ``gap_rel_error_max``;
-* hyperball: the mean relative error of every robot's nearest-neighbour distance against D1 is at
-  most ``gap_rel_error_max`` (a hyperball is no line, so the spread test does not apply);
-* in both cases the swarm is one group (no robot farther than 2 D1 from the rest), and the
-  condition holds without a break for ``hold_s`` seconds. The formation time is the start of that
-  unbroken stretch. Not established within ``max_formation_s``: established = False, a failure.
+* line: along-wind spread <= ``spread_max_d1`` x D1 AND every neighbour gap within
+  ``gap_max_rel_error`` x D1 of D1 (gap_max_rel_error <= 0.3 by default);
+* hyperball: every robot's nearest neighbour within ``nn_max_rel_error`` x D1 of D1;
+* the condition holds without a break for ``hold_s`` seconds; the formation time is the moment
+  the hold completes. Not established within ``max_formation_s``: established = False, a failure.
 
-Success ("any-robot-detects-within-limit"): established, and the first detection of any robot
-comes no later than ``time_limit_s`` after the formation time (a robot that already detects while
-the swarm is still forming counts: it found the plume before the clock even started).
+A split swarm (two lines, a straggler) has a large gap, so it never counts as one line.
+
+Success ("any-robot-detects-within-limit"): the formation is established at t_f, and some robot
+reports a detection at a time t with t_f <= t <= t_f + time_limit_s.
 """
 
 from __future__ import annotations
@@ -21,42 +22,37 @@ import numpy as np
 
 from swarmd.control.formation import formation_error
 
-
-def hyperball_error(positions, d1_m: float) -> float:
-    """Mean over robots of |nearest-neighbour distance - D1| / D1."""
-    pos = np.asarray(positions, dtype=float)
-    if len(pos) < 2:
-        return 0.0
-    dist = np.linalg.norm(pos[:, None] - pos[None, :], axis=-1)
-    np.fill_diagonal(dist, np.inf)
-    return float(np.mean(np.abs(dist.min(axis=1) - d1_m) / d1_m))
+DEFAULTS = {"gap_max_rel_error": 0.3, "spread_max_d1": 0.5, "nn_max_rel_error": 0.3, "hold_s": 2.0}
 
 
-def formation_ok(positions, wind_dir, d1_m: float, formation: str, gap_rel_error_max: float,
-                 spread_max_d1: float) -> tuple[bool, dict]:
+def formation_ok(positions, wind_dir, d1_m: float, formation: str, gap_max_rel_error: float = 0.3,
+                 spread_max_d1: float = 0.5, nn_max_rel_error: float = 0.3) -> tuple[bool, dict]:
     """Is the formation condition met right now? Returns (ok, metrics)."""
-    m = formation_error(positions, wind_dir, d1_m, link_m=2.0 * d1_m)
-    one_group = m["n_groups"] <= 1
+    pos = np.asarray(positions, dtype=float)
+    m = formation_error(pos, wind_dir, d1_m)
+    if len(pos) < 2:
+        return True, m
     if formation == "hyperball":
-        m["nn_rel_error"] = hyperball_error(positions, d1_m)
-        ok = one_group and m["nn_rel_error"] <= gap_rel_error_max
-    else:
-        ok = one_group and m["gap_rel_error"] <= gap_rel_error_max and m["along_wind_spread_m"] <= spread_max_d1 * d1_m
+        dist = np.linalg.norm(pos[:, None] - pos[None, :], axis=-1)
+        np.fill_diagonal(dist, np.inf)
+        nn_err = np.abs(dist.min(axis=1) - d1_m) / d1_m
+        m["nn_max_rel_error"] = float(nn_err.max())
+        return bool(np.all(nn_err <= nn_max_rel_error)), m
+    ok = m["along_wind_spread_m"] <= spread_max_d1 * d1_m and m["gap_max_rel_error"] <= gap_max_rel_error
     return bool(ok), m
 
 
 class EstablishmentDetector:
-    """Feed it (t, positions) samples in time order; it reports the formation time once the
-    condition has held for hold_s seconds."""
+    """Feed it (t, positions) samples in time order; `established_at` is set once the condition
+    has held for hold_s seconds (to the time the hold completed)."""
 
-    def __init__(self, formation: str, d1_m: float, wind_dir, gap_rel_error_max: float = 0.2,
-                 spread_max_d1: float = 0.5, hold_s: float = 2.0):
+    def __init__(self, formation: str, d1_m: float, wind_dir, gap_max_rel_error: float = 0.3,
+                 spread_max_d1: float = 0.5, nn_max_rel_error: float = 0.3, hold_s: float = 2.0):
         self.formation = formation
         self.d1_m = float(d1_m)
         self.wind_dir = np.asarray(wind_dir, dtype=float)
-        self.gap_rel_error_max = gap_rel_error_max
-        self.spread_max_d1 = spread_max_d1
-        self.hold_s = hold_s
+        self.limits = (gap_max_rel_error, spread_max_d1, nn_max_rel_error)
+        self.hold_s = float(hold_s)
         self._since: float | None = None
         self.established_at: float | None = None
         self.last_metrics: dict | None = None
@@ -64,21 +60,19 @@ class EstablishmentDetector:
     def update(self, t: float, positions) -> float | None:
         if self.established_at is not None:
             return self.established_at
-        ok, self.last_metrics = formation_ok(positions, self.wind_dir, self.d1_m, self.formation,
-                                             self.gap_rel_error_max, self.spread_max_d1)
+        ok, self.last_metrics = formation_ok(positions, self.wind_dir, self.d1_m, self.formation, *self.limits)
         if not ok:
             self._since = None
             return None
         if self._since is None:
             self._since = float(t)
         if float(t) - self._since >= self.hold_s:
-            self.established_at = self._since
+            self.established_at = float(t)
         return self.established_at
 
 
-def decide_success(established: bool, time_to_formation_s: float | None, first_detection_s: float | None,
-                   time_limit_s: float) -> bool:
-    """The success rule "any-robot-detects-within-limit" (times in s since the trial start)."""
-    if not established or time_to_formation_s is None or first_detection_s is None:
+def decide_success(established_at: float | None, detection_times, time_limit_s: float) -> bool:
+    """The rule "any-robot-detects-within-limit": a detection in [t_f, t_f + time_limit_s]."""
+    if established_at is None:
         return False
-    return first_detection_s <= time_to_formation_s + time_limit_s
+    return any(established_at <= t <= established_at + time_limit_s for t in detection_times)

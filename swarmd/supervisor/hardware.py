@@ -95,8 +95,10 @@ class HardwareRunner:
             ev = dict(msg, received_at=now)
             trial["events"].append(ev)
             trial["unsaved"].append(ev)
-            if msg["kind"] == "detection" and trial["first_detection"] is None:
-                trial["first_detection"] = (now - trial["t0"], msg["robot"])
+            if msg["kind"] == "detection":
+                trial["detections"].append(now - trial["t0"])
+                if trial["first_detection"] is None:
+                    trial["first_detection"] = (now - trial["t0"], msg["robot"])
 
     def _on_state(self, sample) -> None:
         msg = receive("state", sample.payload.to_bytes(), self.drops)
@@ -111,9 +113,12 @@ class HardwareRunner:
             x, y, th = msg["pose"]
             trial["poses"][msg["robot"]] = (x, y)
             trial["wind"] = msg["wind"]
-            trial["trajectory"].append((msg["seq"], rel, msg["robot"], x, y, th, msg["gas"], msg["detection"]))
-            if msg["detection"] and trial["first_detection"] is None:
-                trial["first_detection"] = (rel, msg["robot"])
+            trial["trajectory"].append((msg["seq"], rel, msg["robot"], x, y, th, None, None, msg["gas"],
+                                        msg["detection"]))
+            if msg["detection"]:
+                trial["detections"].append(rel)
+                if trial["first_detection"] is None:
+                    trial["first_detection"] = (rel, msg["robot"])
 
     def _expected(self, robot: str) -> bool:
         return not self.hw.robot_ids or robot in self.hw.robot_ids
@@ -154,15 +159,15 @@ class HardwareRunner:
         est = p["established"]
         wind = p["world"]["wind"]
         direction = float(wind.get("direction_rad", 0.0))
-        detector = EstablishmentDetector(trial.formation, trial.d1_m, (np.cos(direction), np.sin(direction)),
-                                         est["gap_rel_error_max"], est["spread_max_d1"], est["hold_s"])
+        detector = EstablishmentDetector(trial.formation, trial.d1_m, (np.cos(direction), np.sin(direction)), **est)
         drops_before = self.drops.total
         self._send("stop")
         self._send("params", trial, {"formation": trial.formation, "d1_m": p["d1_m"]})
         t0 = time.time()
         with self._lock:
             self._trial = {"id": trial.id, "attempt": attempt, "t0": t0, "events": [], "trajectory": [],
-                           "poses": {}, "wind": None, "first_detection": None, "unsaved": []}
+                           "poses": {}, "wind": None, "first_detection": None, "unsaved": [],
+                           "detections": []}
         self._send("start", trial)
         self.log(f"  started; waiting for the formation (at most {p['max_formation_s']:g} s)")
         t_form = None
@@ -173,7 +178,7 @@ class HardwareRunner:
                 with self._lock:
                     rec = self._trial
                     poses = dict(rec["poses"])
-                    first = rec["first_detection"]
+                    detections = list(rec["detections"])
                     unsaved, rec["unsaved"] = rec["unsaved"], []
                 self._save_events(trial.id, attempt, unsaved)
                 if t_form is None and len(poses) >= trial.robots:
@@ -182,7 +187,8 @@ class HardwareRunner:
                         self.log(f"  formation established at {t_form:.1f} s")
                 if t_form is None and now > p["max_formation_s"]:
                     break
-                if t_form is not None and (now > t_form + p["time_limit_s"] or first is not None):
+                if t_form is not None and (now > t_form + p["time_limit_s"]
+                                           or decide_success(t_form, detections, p["time_limit_s"])):
                     break
         finally:
             self._send("stop", trial)
@@ -192,7 +198,8 @@ class HardwareRunner:
         wall = time.time() - t0
         first = rec["first_detection"]
         first_s, robot = (first if first is not None else (None, None))
-        success = decide_success(t_form is not None, t_form, first_s, p["time_limit_s"])
+        decided = decide_success(t_form, rec["detections"], p["time_limit_s"])
+        success = decided
         if self.hw.confirm_results:
             answer = self._ask(f"  result: {'SUCCESS' if success else 'failure'}. Enter = keep, f = flip: ")
             if answer == "f":
@@ -210,8 +217,7 @@ class HardwareRunner:
             first_detection_s=first_s, detecting_robot=robot, formation_error=fe, collisions=0,
             dropped_messages=self.drops.total - drops_before, faults=faults, sim_seconds=None, wall_seconds=wall,
             outcome={"mode": "hardware", "events": len(rec["events"]), "drops": self.drops.snapshot(),
-                     "operator_flipped": bool(self.hw.confirm_results and success != decide_success(
-                         t_form is not None, t_form, first_s, p["time_limit_s"]))},
+                     "operator_flipped": success != decided},
             trajectory=rec["trajectory"][:: int(p.get("trajectory_stride", 1))] if p.get("record_trajectory", True) else [],
         )
 

@@ -141,6 +141,20 @@ def trial_params(spec: CampaignSpec, config: Configuration) -> dict:
     }
 
 
+def release_rect(spec: CampaignSpec, seed: int) -> list[float]:
+    """The rectangle the robots of one trial start in: the whole release region, or a box of side
+    release_box_m placed uniformly inside it by a generator seeded from the trial seed (a stream
+    of its own, so it is independent of the simulator's use of the same seed)."""
+    r = spec.swarm.release_region
+    box = spec.swarm.release_box_m
+    if box is None:
+        return list(r.as_tuple())
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0x52454C,)))
+    x0 = float(rng.uniform(r.xmin, r.xmax - box))
+    y0 = float(rng.uniform(r.ymin, r.ymax - box))
+    return [x0, x0 + box, y0, y0 + box]
+
+
 def plan_trials(spec: CampaignSpec) -> list[PlannedTrial]:
     """configurations x repetitions, configuration-major (all repetitions of one, then the next)."""
     trials = []
@@ -148,5 +162,6 @@ def plan_trials(spec: CampaignSpec) -> list[PlannedTrial]:
         key = config.key if spec.seeding == "per-configuration" else config.scenario_key
         params = trial_params(spec, config)
         for rep in range(spec.repetitions):
-            trials.append(PlannedTrial(config, rep, trial_seed(spec.master_seed, key, rep), params))
+            seed = trial_seed(spec.master_seed, key, rep)
+            trials.append(PlannedTrial(config, rep, seed, dict(params, release_region=release_rect(spec, seed))))
     return trials

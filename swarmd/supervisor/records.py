@@ -82,6 +82,7 @@ CREATE TABLE IF NOT EXISTS trajectory (
     t REAL NOT NULL,
     robot TEXT NOT NULL,
     x REAL NOT NULL, y REAL NOT NULL, theta REAL NOT NULL,
+    v REAL, omega REAL,
     gas REAL, detection INTEGER,
     PRIMARY KEY (trial_id, tick, robot)
 ) WITHOUT ROWID;
@@ -143,7 +144,7 @@ class TrialResult:
     sim_seconds: float | None
     wall_seconds: float
     outcome: dict
-    trajectory: list[tuple] = ()  # (tick, t, robot, x, y, theta, gas, detection)
+    trajectory: list[tuple] = ()  # (tick, t, robot, x, y, theta, v, omega, gas, detection)
     events: list[dict] = ()  # {"robot", "t", "kind", "detail", "received_at"}
 
     @property
@@ -338,10 +339,11 @@ class CampaignStore:
             )
             if result.trajectory:
                 db.executemany(
-                    "INSERT OR REPLACE INTO trajectory (trial_id, tick, t, robot, x, y, theta, gas, detection)"
-                    " VALUES (?,?,?,?,?,?,?,?,?)",
+                    "INSERT OR REPLACE INTO trajectory (trial_id, tick, t, robot, x, y, theta, v, omega, gas,"
+                    " detection) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
                     ((trial_id, int(r[0]), float(r[1]), str(r[2]), float(r[3]), float(r[4]), float(r[5]),
-                      _num(r[6]), None if r[7] is None else int(bool(r[7]))) for r in result.trajectory),
+                      _num(r[6]), _num(r[7]), _num(r[8]), None if r[9] is None else int(bool(r[9])))
+                     for r in result.trajectory),
                 )
             if result.events:
                 att = attempt if attempt is not None else int(row["attempts"])
@@ -360,7 +362,7 @@ class CampaignStore:
 
     def trajectory(self, trial_id: int) -> list[sqlite3.Row]:
         return self.db.execute(
-            "SELECT tick, t, robot, x, y, theta, gas, detection FROM trajectory WHERE trial_id = ? ORDER BY tick, robot",
+            "SELECT tick, t, robot, x, y, theta, v, omega, gas, detection FROM trajectory WHERE trial_id = ? ORDER BY tick, robot",
             (trial_id,),
         ).fetchall()
 

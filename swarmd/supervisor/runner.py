@@ -16,7 +16,7 @@ import time
 from typing import Any
 
 from swarmd.errors import ConfigError
-from swarmd.supervisor.established import decide_success
+from swarmd.supervisor.established import DEFAULTS as ESTABLISHED_DEFAULTS
 from swarmd.supervisor.records import TrialResult, TrialRow
 from swarmd.supervisor.spec import CampaignSpec
 
@@ -29,8 +29,22 @@ def _launcher():
 
 
 def check_worlds(spec: CampaignSpec) -> None:
-    """Validate every configuration's world against the simulator's WorldConfig before planning."""
+    """Validate every configuration's world against the simulator's WorldConfig before planning,
+    and check the launcher can honour the spec's "established" thresholds."""
     from swarmd.supervisor.plan import configurations, world_overrides
+
+    est = spec.trial.established.model_dump()
+    try:
+        launcher = importlib.import_module("sim.launcher")
+        fixed = {"gap_max_rel_error": launcher.LINE_GAP, "spread_max_d1": launcher.LINE_SPREAD,
+                 "nn_max_rel_error": launcher.HYPERBALL_NN, "hold_s": launcher.ESTABLISH_HOLD_S}
+    except (ImportError, AttributeError):
+        fixed = ESTABLISHED_DEFAULTS
+    if "established" not in _setup_fields():
+        for name, value in est.items():
+            if abs(value - fixed[name]) > 1e-12:
+                raise ConfigError(f"trial.established.{name}", value,
+                                  f"the simulator's launcher fixes this at {fixed[name]:g}")
 
     try:
         config_mod = importlib.import_module("sim.config")
@@ -43,34 +57,54 @@ def check_worlds(spec: CampaignSpec) -> None:
             raise ConfigError(f"world ({config.key}): {exc.field}", exc.value, exc.reason) from None
 
 
-def result_from_outcome(outcome: dict[str, Any], time_limit_s: float, stride: int = 1) -> TrialResult:
-    """A launcher outcome dict -> TrialResult; success by the spec's rule (established.py)."""
+def _setup_fields() -> set[str]:
+    import dataclasses
+
+    try:
+        return {f.name for f in dataclasses.fields(importlib.import_module("sim.launcher").TrialSetup)}
+    except (ImportError, AttributeError, TypeError):
+        return set()
+
+
+#: outcome entries not stored in outcome_json (stored elsewhere, or not data)
+_NOT_STORED = ("trajectory", "world", "events")
+
+
+def result_from_outcome(outcome: dict[str, Any], stride: int = 1) -> TrialResult:
+    """A launcher outcome dict -> TrialResult. Success is the launcher's detected_within_limit:
+    it watches every tick, and applies the rule of swarmd.supervisor.established."""
     established = bool(outcome.get("established"))
     t_form = outcome.get("time_to_formation_s")
     first = outcome.get("first_detection") or None
     first_s = None if first is None else float(first["t_s"])
-    success = decide_success(established, t_form, first_s, time_limit_s)
     traj = outcome.get("trajectory") or []
     if stride > 1 and traj:
-        traj = [r for r in traj if int(r[0]) % stride == 0]
-    kept = {k: v for k, v in outcome.items() if k != "trajectory"}
-    kept["launcher_detected_within_limit"] = outcome.get("detected_within_limit")
+        traj = [r for r in traj if int(_traj_row(r)[0]) % stride == 0]
+    kept = {k: v for k, v in outcome.items() if k not in _NOT_STORED}
+    events = [{"robot": e.get("robot"), "t": e.get("t"), "kind": e.get("kind", "?"), "detail": e.get("detail")}
+              for e in outcome.get("events") or [] if isinstance(e, dict)]
     return TrialResult(
-        success=success, established=established,
+        success=bool(outcome.get("detected_within_limit")) and established, established=established,
         time_to_formation_s=None if t_form is None else float(t_form),
         first_detection_s=first_s, detecting_robot=None if first is None else str(first.get("robot")),
         formation_error=outcome.get("formation_error"), collisions=int(outcome.get("collisions") or 0),
         dropped_messages=int(outcome.get("dropped_messages") or 0),
         faults=[str(f) for f in outcome.get("faults") or []],
         sim_seconds=outcome.get("sim_seconds"), wall_seconds=float(outcome.get("wall_seconds") or 0.0),
-        outcome=kept, trajectory=[_traj_row(r) for r in traj],
+        outcome=kept, trajectory=[_traj_row(r) for r in traj], events=events,
     )
 
 
 def _traj_row(r) -> tuple:
+    """(tick, t, robot, x, y, theta, v, omega, gas, detection) from a launcher row (10 fields,
+    or 8 without the command)."""
     if isinstance(r, dict):
-        return (r["tick"], r["t"], r["robot"], r["x"], r["y"], r["theta"], r.get("gas"), r.get("detection"))
-    return tuple(r)
+        return (r["tick"], r["t"], r["robot"], r["x"], r["y"], r["theta"], r.get("v"), r.get("omega"),
+                r.get("gas"), r.get("detection"))
+    r = tuple(r)
+    if len(r) == 8:
+        return r[:6] + (None, None) + r[6:]
+    return r
 
 
 class SimRunner:
@@ -113,15 +147,12 @@ class SimRunner:
             release_region=tuple(p["release_region"]), time_limit_s=float(p["time_limit_s"]),
             max_formation_s=float(p["max_formation_s"]), record_trajectory=bool(p["record_trajectory"]),
         )
-        import inspect
-
-        fields = inspect.signature(launcher.TrialSetup).parameters
-        if "established" in fields:
+        if "established" in _setup_fields():
             setup_kwargs["established"] = dict(p["established"])
         started = time.monotonic()
         outcome = swarm.run_trial(launcher.TrialSetup(**setup_kwargs))
         outcome.setdefault("wall_seconds", time.monotonic() - started)
-        return result_from_outcome(outcome, float(p["time_limit_s"]), int(p.get("trajectory_stride", 1)))
+        return result_from_outcome(outcome, int(p.get("trajectory_stride", 1)))
 
     def recover(self) -> None:
         self.close()

@@ -109,6 +109,10 @@ class SwarmSpec(_Model):
     d1_m: list[float | str] = Field(default_factory=lambda: ["law"], min_length=1)
     law: str = "eq9"
     release_region: ReleaseRegion
+    #: None: robots start anywhere in release_region. A number s: each trial places a compact
+    #: s x s box uniformly at random inside release_region (drawn from the trial's seed) and
+    #: the robots start in that box ("released randomly in one part of the environment")
+    release_box_m: float | None = Field(None, gt=0)
     #: extra controller parameters (swarmd.control.ControlParams fields) for every agent
     control: dict[str, Any] = Field(default_factory=dict)
 
@@ -149,10 +153,15 @@ class SwarmSpec(_Model):
 
 
 class EstablishedSpec(_Model):
-    """When a formation counts as established (docs/experiments.md)."""
+    """When a formation counts as established (docs/experiments.md, swarmd.supervisor.established)."""
 
-    gap_rel_error_max: float = Field(0.2, gt=0)
+    #: line: every neighbour gap within this fraction of D1 (formation_error gap_max_rel_error)
+    gap_max_rel_error: float = Field(0.3, gt=0)
+    #: line: along-wind spread at most this many D1
     spread_max_d1: float = Field(0.5, gt=0)
+    #: hyperball: every robot's nearest neighbour within this fraction of D1
+    nn_max_rel_error: float = Field(0.3, gt=0)
+    #: the condition must hold this long (s); the formation time is the end of that stretch
     hold_s: float = Field(2.0, ge=0)
 
 
@@ -236,6 +245,9 @@ class CampaignSpec(_Model):
             raise ConfigError(
                 "swarm.release_region", list(r.as_tuple()), f"outside the arena [0, {w:g}] x [0, {h:g}]"
             )
+        box = self.swarm.release_box_m
+        if box is not None and (box > r.xmax - r.xmin or box > r.ymax - r.ymin):
+            raise ConfigError("swarm.release_box_m", box, "larger than the release region")
         if self.mode == "hardware":
             if self.hardware is None:
                 raise ConfigError("hardware", None, "mode 'hardware' needs a [hardware] table")

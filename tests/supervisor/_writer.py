@@ -9,7 +9,7 @@ ROWS = 4000
 
 
 def result_for(trial_id: int) -> TrialResult:
-    traj = [(tick, tick * 0.1, f"r{k}", float(tick), float(k), 0.0, 0.0, False)
+    traj = [(tick, tick * 0.1, f"r{k}", float(tick), float(k), 0.0, 0.1, 0.0, 0.0, False)
             for tick in range(ROWS // 4) for k in range(4)]
     return TrialResult(success=trial_id % 3 == 0, established=True, time_to_formation_s=10.0,
                        first_detection_s=12.0, detecting_robot="r1", formation_error={"error": 0.1},

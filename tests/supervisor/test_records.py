@@ -32,10 +32,10 @@ def test_campaign_planned_up_front_and_results_once(tmp_path, small_spec_path):
         cid = store.create_campaign(spec, small_spec_path.read_text())
         assert store.counts(cid) == {"total": 12, "done": 0, "successes": 0}
         first = store.pending(cid)[0]
-        assert first.params["release_region"] == [4.0, 5.5, 4.0, 6.0]
+        assert first.params["release_region"] == [4.0, 5.5, 4.0, 6.0]  # no release box: the whole region
         attempt = store.mark_running(first.id)
         assert attempt == 1
-        store.record_result(first.id, _result(traj=[(0, 0.0, "r1", 1.0, 2.0, 0.1, 0.0, False)]))
+        store.record_result(first.id, _result(traj=[(0, 0.0, "r1", 1.0, 2.0, 0.1, 0.2, 0.0, 0.0, False)]))
         with pytest.raises(ValueError, match="already done"):
             store.record_result(first.id, _result())
         with pytest.raises(ValueError):
@@ -45,7 +45,7 @@ def test_campaign_planned_up_front_and_results_once(tmp_path, small_spec_path):
         row = store.trials(cid)[0]
         assert row["detection_after_formation_s"] == 25.0 and row["detecting_robot"] == "r2"
         assert row["formation_error"] == 0.05 and row["collisions"] == 1 and row["dropped_messages"] == 3
-        assert [tuple(r) for r in store.trajectory(first.id)] == [(0, 0.0, "r1", 1.0, 2.0, 0.1, 0.0, 0)]
+        assert [tuple(r) for r in store.trajectory(first.id)] == [(0, 0.0, "r1", 1.0, 2.0, 0.1, 0.2, 0.0, 0.0, 0)]
         # the stored spec round-trips
         assert store.spec_of(cid) == spec
     # a second connection sees it all (durable, not in some cache)
