@@ -244,7 +244,9 @@ class SimSwarm:
         return WorldConfig.model_validate(deep_merge(self.base_world, overrides or {}))
 
     def run_trial(self, setup: TrialSetup, progress=None) -> dict:
-        """Run one trial with the live agents; returns the outcome (see module docstring)."""
+        """Run one trial with the live agents; returns the outcome (see module docstring).
+
+        `progress(world)`, if given, is called after every tick (progress bars, snapshots)."""
         if setup.formation not in ("line", "hyperball"):
             raise ConfigError("formation", setup.formation, "must be 'line' or 'hyperball'")
         wall0 = time.monotonic()
@@ -310,7 +312,7 @@ class SimSwarm:
                     else:
                         held_since = None
             if progress is not None:
-                progress(world.t)
+                progress(world)  # after the step: world.t is the new time
             if not world.robot_ids:
                 break
             if setup.seconds is not None:

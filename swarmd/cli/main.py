@@ -15,6 +15,7 @@ from swarmd.errors import ConfigError, SwarmdError
 
 # Subcommand modules under swarmd.cli, in the order they appear in --help.
 COMMAND_MODULES = (
+    "sim",
     "science",
 )
 

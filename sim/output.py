@@ -1,0 +1,92 @@
+"""What a `swarm sim` run leaves in its output directory.
+
+    trajectory.csv   one row per tick and robot: tick,t_s,robot,x_m,y_m,theta_rad,v_cmd_mps,
+                     omega_cmd_rps,gas,detection (what the robot observed and was commanded)
+    events.jsonl     every agent event received over Zenoh (arrival order)
+    summary.json     the stable contract (fields in docs/protocol.md#summary)
+    snapshot_*.png   pictures like the paper's Fig 16; run.gif the animation
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+TRAJECTORY_HEADER = "tick,t_s,robot,x_m,y_m,theta_rad,v_cmd_mps,omega_cmd_rps,gas,detection"
+
+
+def write_trajectory(path: Path, rows) -> None:
+    """Rows from SimSwarm.run_trial, written with repr() floats: bit-identical runs give equal files."""
+    with open(path, "w") as f:
+        f.write(TRAJECTORY_HEADER + "\n")
+        for tick, t, robot, x, y, th, v, w, gas, det in rows:
+            f.write(f"{tick},{t!r},{robot},{x!r},{y!r},{th!r},{v!r},{w!r},{gas!r},{det}\n")
+
+
+def write_events(path: Path, events) -> None:
+    with open(path, "w") as f:
+        for e in events:
+            f.write(json.dumps(e, sort_keys=True) + "\n")
+
+
+def summary_of(outcome: dict, seed: int) -> dict:
+    """The summary.json contract (keep these fields; add, never rename)."""
+    return {
+        "robots": outcome["robots"],
+        "robot_ids": outcome["robot_ids"],
+        "seed": seed,
+        "formation": outcome["formation"],
+        "wind": outcome["wind"],
+        "d1_m": outcome["d1_m"],
+        "formation_error": outcome["formation_error"]["error"] if outcome["formation_error"] else None,
+        "formation_metrics": outcome["formation_error"],
+        "formation_error_series": [[t, e] for t, e in outcome["formation_error_series"]],
+        "time_to_formation_s": outcome["time_to_formation_s"],
+        "first_detection": outcome["first_detection"],
+        "collisions": outcome["collisions"],
+        "collisions_detail": outcome["collisions_detail"],
+        "dropped_messages": outcome["dropped_messages"],
+        "late_ticks": outcome["late_ticks"],
+        "lost_robots": outcome["lost_robots"],
+        "faults": outcome["faults"],
+        "final_poses": outcome["final_poses"],
+        "sim_seconds": outcome["sim_seconds"],
+        "ticks": outcome["ticks"],
+        "wall_seconds": round(outcome["wall_seconds"], 3),
+    }
+
+
+def links_of(positions: np.ndarray, delta_d: float) -> list[tuple[int, int]]:
+    """Pairs of robots within Delta_d of each other (the neighbour links drawn in Fig 16)."""
+    n = len(positions)
+    out = []
+    for i in range(n):
+        for j in range(i + 1, n):
+            if math.dist(positions[i][:2], positions[j][:2]) <= delta_d:
+                out.append((i, j))
+    return out
+
+
+def plot_formation_error(path: Path, series, t_formation) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    if series:
+        t, e = zip(*series)
+        ax.plot(t, e, lw=1.5)
+    if t_formation is not None:
+        ax.axvline(t_formation, color="g", ls="--", label=f"established at {t_formation:.1f} s")
+        ax.legend()
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("formation error (spread/D1 + gap error)")
+    ax.set_yscale("symlog", linthresh=0.05)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
