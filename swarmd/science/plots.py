@@ -3,7 +3,6 @@ Fig 8, and coverage against wind like Fig 9."""
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import matplotlib
