@@ -294,10 +294,6 @@ def load_map(path: str | Path, unknown_is_occupied: bool = True) -> OccupancyGri
 # Arena
 
 
-def _cross(ax, ay, bx, by):
-    return ax * by - ay * bx
-
-
 class Arena:
     """[0, width] x [0, height] with walls, obstacle polygons and an optional occupancy grid."""
 
@@ -378,25 +374,62 @@ class Arena:
     def cast(self, origin: np.ndarray, angles: np.ndarray, max_range: float) -> np.ndarray:
         """(M,) distance along each world-frame ray angle from `origin` to the first segment hit.
 
-        np.inf where nothing is hit within max_range.
+        np.inf where nothing is hit within max_range. `angles` must be sorted ascending. Each
+        segment is tested only against the beams inside the angular interval it subtends from
+        the origin, so the work grows with the beams that can hit, not with beams x segments.
         """
         origin = np.asarray(origin, dtype=float)
-        idx = self.segments_near(origin, max_range)
+        angles = np.asarray(angles, dtype=float)
         out = np.full(len(angles), np.inf)
+        idx = self.segments_near(origin, max_range)
         if len(idx) == 0:
             return out
-        dx, dy = np.cos(angles), np.sin(angles)
-        a = self._a[idx]
+        a0 = self._a[idx] - origin  # (S, 2) start point relative to the origin
         e = self._e[idx]
-        ao = a - origin  # (S, 2)
-        denom = _cross(dx[:, None], dy[:, None], e[None, :, 0], e[None, :, 1])  # (M, S)
+        a1 = a0 + e
+        th0 = np.arctan2(a0[:, 1], a0[:, 0])
+        span = np.arctan2(a1[:, 1], a1[:, 0]) - th0
+        span = (span + np.pi) % (2 * np.pi) - np.pi  # the arc the segment subtends, |span| < pi
+        lo = th0 + np.minimum(span, 0.0) - _ANGLE_SLACK
+        width = np.abs(span) + 2 * _ANGLE_SLACK
+        beam, seg = _window_pairs(angles, lo, width)
+        if len(beam) == 0:
+            return out
+        dx, dy = np.cos(angles[beam]), np.sin(angles[beam])
+        ex, ey = e[seg, 0], e[seg, 1]
+        ax, ay = a0[seg, 0], a0[seg, 1]
+        denom = dx * ey - dy * ex
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = _cross(ao[None, :, 0], ao[None, :, 1], e[None, :, 0], e[None, :, 1]) / denom
-            u = _cross(ao[None, :, 0], ao[None, :, 1], dx[:, None], dy[:, None]) / denom
-        ok = (denom != 0) & (t >= 0) & (u >= 0) & (u <= 1)
-        t = np.where(ok, t, np.inf).min(axis=1)
-        out = np.where(t <= max_range, t, np.inf)
+            t = (ax * ey - ay * ex) / denom
+            u = (ax * dy - ay * dx) / denom
+        ok = (denom != 0) & (t >= 0) & (t <= max_range) & (u >= -1e-12) & (u <= 1 + 1e-12)
+        np.minimum.at(out, beam[ok], t[ok])
         return out
+
+
+#: beams this close (rad) outside a segment's angular interval are still tested against it
+_ANGLE_SLACK = 1e-9
+
+
+def _window_pairs(angles: np.ndarray, lo: np.ndarray, width: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(beam index, window index) for every sorted beam angle inside [lo_k, lo_k + width_k].
+
+    Windows are angles modulo 2 pi; each is tried at its own turn and one turn either side,
+    relative to the middle of the beams, so beams anywhere on the real line are matched.
+    """
+    turns = np.round((angles[0] + angles[-1]) / 2 / (2 * np.pi))
+    shift = 2 * np.pi * (turns + np.array([-1.0, 0.0, 1.0]))[:, None]  # (3, 1)
+    start = (lo[None, :] + shift).ravel()
+    first = np.searchsorted(angles, start, side="left")
+    last = np.searchsorted(angles, start + np.tile(width, 3), side="right")
+    counts = np.maximum(last - first, 0)
+    total = int(counts.sum())
+    if total == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    offsets = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+    beam = np.repeat(first, counts) + offsets
+    window = np.repeat(np.tile(np.arange(len(lo)), 3), counts)
+    return beam, window
 
 
 def points_in_polygon(xy: np.ndarray, poly: np.ndarray) -> np.ndarray:
@@ -413,15 +446,28 @@ def points_in_polygon(xy: np.ndarray, poly: np.ndarray) -> np.ndarray:
 def cast_discs(
     origin: np.ndarray, angles: np.ndarray, centres: np.ndarray, radius: float
 ) -> np.ndarray:
-    """(M,) distance along each ray to the first of the given discs (np.inf if none)."""
-    if len(centres) == 0:
-        return np.full(len(angles), np.inf)
-    d = np.stack([np.cos(angles), np.sin(angles)], axis=1)  # (M, 2)
-    oc = centres - origin  # (N, 2)
-    proj = d @ oc.T  # (M, N)
-    perp2 = (oc**2).sum(1)[None, :] - proj**2
-    disc = radius * radius - perp2
+    """(M,) distance along each ray to the first of the given discs (np.inf if none).
+
+    `angles` must be sorted ascending (a scanner's beams are). Only the beams inside each disc's
+    angular window (bearing +- asin(radius / distance)) are tested, so the work grows with the
+    beams that can hit, not with beams x discs.
+    """
+    angles = np.asarray(angles, dtype=float)
+    out = np.full(len(angles), np.inf)
+    oc = np.asarray(centres, dtype=float).reshape(-1, 2) - origin  # (N, 2)
+    if len(oc) == 0:
+        return out
+    dist = np.hypot(oc[:, 0], oc[:, 1])
+    half = np.arcsin(np.clip(radius / np.maximum(dist, 1e-12), 0.0, 1.0))
+    bearing = np.arctan2(oc[:, 1], oc[:, 0])
+    beam, which = _window_pairs(angles, bearing - half, 2 * half)
+    if len(beam) == 0:
+        return out
+    c = oc[which]
+    proj = np.cos(angles[beam]) * c[:, 0] + np.sin(angles[beam]) * c[:, 1]
+    gap = radius * radius - (dist[which] ** 2 - proj**2)
     with np.errstate(invalid="ignore"):
-        t = proj - np.sqrt(disc)
-    ok = (disc >= 0) & (t >= 0)
-    return np.where(ok, t, np.inf).min(axis=1)
+        t = proj - np.sqrt(gap)
+    ok = (gap >= 0) & (t >= 0)
+    np.minimum.at(out, beam[ok], t[ok])
+    return out

@@ -79,3 +79,57 @@ def test_range_min_gives_no_return():
     w.add_robot("a", (10.0, 20.0, 0.0))
     w.add_robot("b", (10.3, 20.0, 0.0))
     assert np.isinf(w.observe("a").ranges).all()
+
+
+def _brute_discs(origin, angles, centres, radius):
+    d = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    oc = centres - origin
+    proj = d @ oc.T
+    gap = radius**2 - ((oc**2).sum(1)[None, :] - proj**2)
+    with np.errstate(invalid="ignore"):
+        t = proj - np.sqrt(gap)
+    return np.where((gap >= 0) & (t >= 0), t, np.inf).min(axis=1)
+
+
+@pytest.mark.parametrize("fov", [URG_FOV_RAD, 2 * math.pi])
+def test_windowed_disc_cast_equals_brute_force(fov):
+    from sim.arena import cast_discs
+
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        heading = rng.uniform(-10, 10)
+        angles = heading + np.linspace(-fov / 2, fov / 2, 683)
+        centres = rng.uniform(-3, 3, (20, 2))
+        centres = centres[np.hypot(*centres.T) > 0.2]
+        got = cast_discs(np.zeros(2), angles, centres, 0.1)
+        np.testing.assert_allclose(got, _brute_discs(np.zeros(2), angles, centres, 0.1), rtol=1e-12)
+
+
+def _brute_segments(origin, angles, segs, max_range):
+    d = np.stack([np.cos(angles), np.sin(angles)], axis=1)[:, None, :]
+    a = segs[None, :, :2] - origin
+    e = segs[None, :, 2:] - segs[None, :, :2]
+    denom = d[..., 0] * e[..., 1] - d[..., 1] * e[..., 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (a[..., 0] * e[..., 1] - a[..., 1] * e[..., 0]) / denom
+        u = (a[..., 0] * d[..., 1] - a[..., 1] * d[..., 0]) / denom
+    t = np.where((denom != 0) & (t >= 0) & (u >= 0) & (u <= 1), t, np.inf).min(axis=1)
+    return np.where(t <= max_range, t, np.inf)
+
+
+@pytest.mark.parametrize("fov", [URG_FOV_RAD, 2 * math.pi])
+def test_windowed_segment_cast_equals_brute_force(fov):
+    from sim.arena import Arena
+
+    rng = np.random.default_rng(1)
+    polys = [rng.uniform(1, 9, 2) + rng.uniform(-0.8, 0.8, (5, 2)) for _ in range(8)]
+    arena = Arena(10.0, 10.0, polys)
+    misses = 0
+    for _ in range(60):
+        origin = rng.uniform(0.5, 9.5, 2)
+        angles = rng.uniform(-10, 10) + np.linspace(-fov / 2, fov / 2, 683)
+        got = arena.cast(origin, angles, 5.6)
+        want = _brute_segments(origin, angles, arena.segments, 5.6)
+        np.testing.assert_allclose(got, want, rtol=1e-9)
+        misses += np.isinf(got).sum()
+    assert misses > 0  # some beams did reach beyond 5.6 m
