@@ -67,6 +67,7 @@ class RoombaBase:
         self._stop_evt = threading.Event()
         self._thread: threading.Thread | None = None
         self._hazards: tuple[str, ...] = ()
+        self._latched: set[str] = set()
         self._serial_fault = False
         self._last_mode_resend = 0.0
         self._last_frame_t: float | None = None
@@ -198,6 +199,7 @@ class RoombaBase:
             self.stop()  # first thing: stop the wheels
             self.safety_stops += 1
         self._hazards = new
+        self._latched.update(new)  # a 15 ms bump must still show in the next observation
         with self._lock:
             st = self._state
             dt = now - st.t if st.frames else 0.0
@@ -229,8 +231,16 @@ class RoombaBase:
             except DriverFault:
                 self.transport.close()
 
-    def faults(self, now: float | None = None) -> tuple[str, ...]:
+    def take_faults(self, now: float | None = None) -> tuple[str, ...]:
+        """Active faults plus hazards that came and went since the last call (then forgotten)."""
+        out = self.faults(now, latched=True)
+        self._latched = set()
+        return out
+
+    def faults(self, now: float | None = None, latched: bool = False) -> tuple[str, ...]:
         out = list(self._hazards)
+        if latched:
+            out += [h for h in ("bump", "wheel_drop", "cliff", "mode_lost") if h in self._latched and h not in out]
         if self._serial_fault:
             out.append("serial:roomba")
         now = time.monotonic() if now is None else now

@@ -1,0 +1,262 @@
+"""HardwareDriver composed from config, run against the sim World behind the device emulators
+(real ptys) with wind and pose corrections on a real loopback Zenoh session."""
+
+import math
+import os
+import threading
+import time
+
+import msgpack
+import numpy as np
+import pytest
+import zenoh
+
+from drivers.base import Command, STOP
+from drivers.hardware import HardwareDriver, validate_config
+from drivers.pose import PoseEstimator, compose, inverse
+from drivers.wind import SerialAnemometer, mwv_to_world, parse_mwv
+from sim.emulators import EmulatedRobot, driver_config
+from sim.world import World
+from swarmd import keys, messages
+from swarmd.errors import ConfigError
+from swarmd.zenoh_config import free_tcp_port, loopback_settings, to_zenoh_config
+
+SWARM = "hw"
+
+
+def wait_for(pred, timeout=3.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(0.01)
+    raise AssertionError("condition not met in time")
+
+
+# ----------------------------------------------------------------- config
+
+@pytest.mark.parametrize("cfg,field", [
+    ({}, "driver.roomba"),
+    ({"roomba": {"port": ""}}, "driver.roomba.port"),
+    ({"roomba": {"port": "/dev/x", "baud": 1234}}, "driver.roomba.baud"),
+    ({"roomba": {"port": "/dev/x", "v_max_mps": 2.0}}, "driver.roomba.v_max_mps"),
+    ({"roomba": {"port": "/dev/x", "mode": "passive"}}, "driver.roomba.mode"),
+    ({"roomba": {"port": "/dev/x"}, "gas": {"port": "/dev/g", "channels": [{"name": "a", "model": "x"}]}},
+     "driver.gas.channels[0].model"),
+    ({"roomba": {"port": "/dev/x"}, "wind": {"source": "serial"}}, "driver.wind.port"),
+    ({"roomba": {"port": "/dev/x"}, "urg": {"port": "/dev/u", "start_step": 500, "end_step": 100}},
+     "driver.urg.end_step"),
+    ({"roomba": {"port": "/dev/x"}, "colour": "red"}, "driver.colour"),
+])
+def test_config_errors_name_the_field(cfg, field):
+    with pytest.raises(ConfigError) as info:
+        validate_config(cfg)
+    assert info.value.field == field
+    assert str(info.value).startswith(f"{field}=")
+
+
+def test_zenoh_sources_need_a_session():
+    with pytest.raises(ConfigError, match="driver.wind.source"):
+        HardwareDriver({"roomba": {"port": "/dev/x"}})
+    with pytest.raises(ConfigError, match="driver.pose.source"):
+        HardwareDriver({"roomba": {"port": "/dev/x"}, "wind": {"source": "fixed"}, "pose": {"source": "zenoh"}})
+
+
+# ----------------------------------------------------------------- pure helpers
+
+def test_pose_fix_composes_onto_odometry():
+    est = PoseEstimator(initial=(1.0, 2.0, math.pi / 2))
+    assert est.world_pose([1.0, 0.0, 0.0]) == pytest.approx([1.0, 3.0, math.pi / 2])
+    est.apply_fix([5.0, 5.0, 0.0])  # at odometry [1, 0, 0] the robot is really at (5, 5), facing +x
+    assert est.world_pose([1.0, 0.0, 0.0]) == pytest.approx([5.0, 5.0, 0.0])
+    assert est.world_pose([2.0, 0.0, 0.0]) == pytest.approx([6.0, 5.0, 0.0])
+    a = np.array([0.3, -1.2, 2.0])
+    assert compose(a, inverse(a)) == pytest.approx([0, 0, 0], abs=1e-12)
+
+
+def test_mwv_sentences_and_world_frame():
+    body = "WIMWV,090.0,R,2.0,M,A"
+    x = 0
+    for ch in body.encode():
+        x ^= ch
+    line = f"${body}*{x:02X}\r\n".encode()
+    assert parse_mwv(line) == (90.0, "R", 2.0)
+    # Wind from the robot's right (90 deg clockwise from the bow), robot facing +x at rest:
+    # the air moves towards +y.
+    assert mwv_to_world(90.0, "R", 2.0, [0, 0, 0], [0, 0]) == pytest.approx([0.0, 2.0], abs=1e-12)
+    # Driving at 0.5 m/s into still air gives an apparent 0.5 m/s head wind: true air is still.
+    assert mwv_to_world(0.0, "R", 0.5, [0, 0, 0], [0.5, 0]) == pytest.approx([0, 0], abs=1e-12)
+    for bad in (line.replace(b"A*", b"V*"), line[:-4] + b"00\r\n", b"$GPGGA,1,2*00", b"junk"):
+        with pytest.raises(ValueError):
+            parse_mwv(bad)
+
+
+def test_serial_anemometer_on_a_pty_counts_bad_sentences():
+    master, slave = os.openpty()
+    anem = SerialAnemometer(os.ttyname(slave), stale_after_s=0.5)
+    try:
+        anem.open()
+        assert anem.faults() == ("stale:wind",)
+        body = "WIMWV,180.0,T,1.5,M,A"
+        x = 0
+        for ch in body.encode():
+            x ^= ch
+        os.write(master, b"$WIMWV,1,R,1,M,A*00\r\n" + f"${body}*{x:02X}\r\n".encode())
+        wait_for(lambda: anem.faults() == ())
+        # from behind (180 deg): the air moves the way the robot faces (+y here)
+        assert anem.latest([0, 0, math.pi / 2], [0, 0]) == pytest.approx([0.0, 1.5], abs=1e-9)
+        assert anem.bad_sentences == 1
+    finally:
+        anem.close()
+        os.close(master)
+        os.close(slave)
+
+
+# ----------------------------------------------------------------- the rig
+
+class Rig:
+    """World + one emulated robot stepped in real time (the sim server's job), wind on Zenoh."""
+
+    def __init__(self, pose, world_cfg=None, wind=True):
+        cfg = world_cfg or {"arena": {"width_m": 8.0, "height_m": 6.0}, "plume": {"source_xy": [1.0, 3.0]}}
+        self.world = World(cfg, seed=3)
+        self.world.add_robot("r1", pose)
+        self.em = EmulatedRobot(self.world, "r1")
+        port = free_tcp_port()
+        self.pub_session = zenoh.open(to_zenoh_config(loopback_settings(listen=[f"tcp/127.0.0.1:{port}"])))
+        self.session = zenoh.open(to_zenoh_config(loopback_settings(connect=[f"tcp/127.0.0.1:{port}"])))
+        self.wind = wind
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self):
+        while not self._stop.is_set():
+            t0 = time.monotonic()
+            self.world.step({"r1": self.em.command()})
+            self.em.sync()
+            if self.wind:
+                w = self.world.wind_at([[0.0, 0.0]])[0]
+                self.pub_session.put(keys.wind(SWARM), messages.pack("wind", {"t": self.world.t, "wind": list(map(float, w))}))
+            self._stop.wait(max(0.0, self.world.dt - (time.monotonic() - t0)))
+
+    def driver(self, **overrides):
+        cfg = driver_config(self.em)
+        cfg.update(overrides)
+        return HardwareDriver(cfg, self.session, SWARM, "r1")
+
+    def close(self):
+        self._stop.set()
+        self.thread.join(timeout=2)
+        self.em.close()
+        self.session.close()
+        self.pub_session.close()
+
+
+@pytest.fixture
+def rig():
+    r = Rig((4.0, 3.0, 0.0))
+    yield r
+    r.close()
+
+
+def test_driver_config_points_at_the_emulator_ports(rig):
+    cfg = validate_config(driver_config(rig.em))
+    assert cfg.roomba.port == rig.em.ports["roomba"] and cfg.urg.port == rig.em.ports["urg"]
+    assert [c.name for c in cfg.gas.channels] == ["tgs2620", "mics5521"]
+    assert cfg.pose.initial == (4.0, 3.0, 0.0)
+
+
+def test_observe_and_drive_through_the_real_drivers(rig):
+    drv = rig.driver()
+    drv.open()
+    try:
+        obs = wait_for(lambda: (o := drv.observe(1.0)) and not o.faults and o)
+        assert obs.pose == pytest.approx([4.0, 3.0, 0.0], abs=1e-6)
+        assert obs.wind == pytest.approx([1.0, 0.0])  # default world wind, from Zenoh
+        assert obs.ranges.size == obs.range_angles.size == 682
+        truth = rig.world.observe("r1")
+        ahead = np.argmin(np.abs(obs.range_angles))
+        k = np.argmin(np.abs(truth.range_angles))
+        assert obs.ranges[ahead] == pytest.approx(truth.ranges[k], abs=0.01)  # wall 4 m ahead
+        assert obs.extra["voltage_v"] == pytest.approx(16.1) and obs.extra["oi_mode"] == 2
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 1.5:
+            drv.act(Command(0.2, 0.3))
+            obs = drv.observe(1.0)
+        drv.act(STOP)
+        time.sleep(0.4)
+        obs = drv.observe(1.0)
+        true_pose = rig.world.poses()["r1"]
+        moved = np.hypot(*(true_pose[:2] - [4.0, 3.0]))
+        assert moved > 0.1
+        # odometry from the emulated encoder counts tracks the world within a few ticks
+        assert obs.pose[:2] == pytest.approx(true_pose[:2], abs=0.01)
+        assert obs.pose[2] == pytest.approx(true_pose[2], abs=0.02)
+        assert obs.faults == ()
+    finally:
+        drv.close()
+    assert rig.em.command() == Command(0.0, 0.0)
+
+
+def test_bump_stops_the_wheels_and_is_reported():
+    rig = Rig((7.8, 3.0, 0.0))  # 0.1 m from touching the east wall, facing it
+    drv = rig.driver()
+    try:
+        drv.open()
+        wait_for(lambda: not drv.observe(1.0).faults)
+        seen = set()
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 4.0 and "bump" not in seen:
+            drv.act(Command(0.25, 0.0))
+            seen.update(drv.observe(1.0).faults)
+        assert "bump" in seen and rig.em.bumps >= 1
+        assert drv.base.safety_stops >= 1
+        assert rig.world.poses()["r1"][0] < 8.0 - 0.1 + 1e-9  # never through the wall
+    finally:
+        drv.close()
+        rig.close()
+
+
+def test_stale_wind_stops_the_robot():
+    rig = Rig((4.0, 3.0, 0.0), wind=False)
+    drv = rig.driver()
+    try:
+        drv.open()
+        obs = drv.observe(1.0)
+        assert "stale:wind" in obs.faults
+        drv.act(Command(0.2, 0.0))
+        time.sleep(0.2)
+        assert rig.em.command() == Command(0.0, 0.0)
+    finally:
+        drv.close()
+        rig.close()
+
+
+def test_gas_detection_in_the_plume():
+    rig = Rig((2.0, 3.0, 0.0))  # 1 m downwind of the source, on the plume axis
+    drv = rig.driver()
+    try:
+        drv.open()
+        obs = wait_for(lambda: (o := drv.observe(1.0)) and o.detection and o, timeout=4.0)
+        assert obs.gas > 0.3 and min(obs.extra["gas_rs_r0"]) < 0.75
+    finally:
+        drv.close()
+        rig.close()
+
+
+def test_pose_fix_over_zenoh_and_bad_messages_dropped(rig):
+    drv = rig.driver(pose={"source": "zenoh", "initial": [4.0, 3.0, 0.0]})
+    drv.open()
+    try:
+        wait_for(lambda: not drv.observe(1.0).faults)
+        key = keys.pose_fix(SWARM, "r1")
+        rig.pub_session.put(key, b"\x00garbage")
+        rig.pub_session.put(key, msgpack.packb({"v": 1, "t": 0.0, "pose": [1.0, "x", 0.0]}))
+        rig.pub_session.put(key, messages.pack("pose_fix", {"t": 1.0, "pose": [4.5, 3.5, 0.1]}))
+        wait_for(lambda: drv.pose.fixes == 1)
+        assert drv.observe(1.0).pose == pytest.approx([4.5, 3.5, 0.1], abs=0.01)
+        assert drv.pose.drops.total == 2
+    finally:
+        drv.close()
