@@ -3,7 +3,6 @@
 
 import math
 import os
-import threading
 import time
 
 import msgpack
@@ -16,6 +15,7 @@ from drivers.hardware import HardwareDriver, validate_config
 from drivers.pose import PoseEstimator, compose, inverse
 from drivers.wind import SerialAnemometer, mwv_to_world, parse_mwv
 from sim.emulators import EmulatedRobot, driver_config
+from sim.emulators.realtime import RealtimeLoop
 from sim.world import World
 from swarmd import keys, messages
 from swarmd.errors import ConfigError
@@ -126,20 +126,7 @@ class Rig:
         port = free_tcp_port()
         self.pub_session = zenoh.open(to_zenoh_config(loopback_settings(listen=[f"tcp/127.0.0.1:{port}"])))
         self.session = zenoh.open(to_zenoh_config(loopback_settings(connect=[f"tcp/127.0.0.1:{port}"])))
-        self.wind = wind
-        self._stop = threading.Event()
-        self.thread = threading.Thread(target=self._serve, daemon=True)
-        self.thread.start()
-
-    def _serve(self):
-        while not self._stop.is_set():
-            t0 = time.monotonic()
-            self.world.step({"r1": self.em.command()})
-            self.em.sync()
-            if self.wind:
-                w = self.world.wind_at([[0.0, 0.0]])[0]
-                self.pub_session.put(keys.wind(SWARM), messages.pack("wind", {"t": self.world.t, "wind": list(map(float, w))}))
-            self._stop.wait(max(0.0, self.world.dt - (time.monotonic() - t0)))
+        self.loop = RealtimeLoop(self.world, {"r1": self.em}, self.pub_session if wind else None, SWARM).start()
 
     def driver(self, **overrides):
         cfg = driver_config(self.em)
@@ -147,8 +134,7 @@ class Rig:
         return HardwareDriver(cfg, self.session, SWARM, "r1")
 
     def close(self):
-        self._stop.set()
-        self.thread.join(timeout=2)
+        self.loop.stop()
         self.em.close()
         self.session.close()
         self.pub_session.close()
