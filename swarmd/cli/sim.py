@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from swarmd.errors import ConfigError
 
 DEMO_ARGS = ["--robots", "10", "--wind", "5", "--plume", "filament", "--seconds", "120", "--seed", "1"]
@@ -116,6 +118,7 @@ def run_sim(args) -> dict:
     print(f"swarm sim: serving Zenoh on {swarm.endpoint} (swarm id '{swarm.swarm_id}'); "
           f"starting {args.robots} swarmd agents...", flush=True)
     frames: list[dict] = []
+    frame_ticks = 20  # one GIF frame per 20 ticks (2 s of sim time at the default dt)
     snap_every = max(1.0, args.seconds / 4)
     next_snap = [0.0]
     with swarm:
@@ -129,9 +132,11 @@ def run_sim(args) -> dict:
         def on_tick(w):
             bar.n = round(w.t, 1)
             bar.refresh() if w.tick % 10 == 0 else None
-            poses = w.poses()
-            if abs(w.t - round(w.t)) < 1e-9 or w.tick == 1:
-                frames.append({"t": w.t, "poses": [poses[r].tolist() for r in sorted(poses)]})
+            if w.tick % frame_ticks == 0 or w.tick == 1:
+                poses = w.poses()
+                pos = [poses[r] for r in w.robot_ids]
+                frames.append({"t": w.t, "poses": np.array(pos), "detecting": np.array(w.gas.detected, dtype=bool),
+                               "links": output.links_of(pos, delta_d)})
             if w.t + 1e-9 >= next_snap[0]:
                 _snapshot(out / f"snapshot_{int(round(w.t)):04d}s.png", w, delta_d)
                 next_snap[0] += snap_every

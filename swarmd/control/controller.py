@@ -91,7 +91,8 @@ class Controller:
         p_ij = pose[:2] - nb  # eq 12-13: X_ij = x_i - x_j, Y_ij = y_i - y_j
         mask = neighbour_mask(p_ij, dd)
         if p.formation == "hyperball":
-            f_cr = hyperball_force(p_ij, d1, d2, p.mu1, p.mu2, p.softening_factor, mask)
+            # attraction reaches the whole neighbourhood (Gazi & Passino), not just D2
+            f_cr = hyperball_force(p_ij, d1, dd, p.mu1, p.mu2, p.softening_factor, mask)
         else:
             f_cr = lineup_force(p_ij, u, d1, d2, p.mu1, p.mu2, p.mu3, p.softening_factor, mask)
 

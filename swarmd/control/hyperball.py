@@ -1,8 +1,10 @@
 """The isotropic "hyperball" formation, the baseline of section 4.1.4 (after Gazi & Passino 2004).
 
 The same spring-like law as eq 12 but on the full distance |p_ij| instead of the cross-wind
-component: repulsion (mu1) inside D1, attraction (mu2) between D1 and D2, zero beyond, along the
-unit vector from j to i, with the same 1/|p_ij|^2 weight. The wind plays no part, so the swarm
+component: repulsion (mu1) inside D1, attraction (mu2) between D1 and the outer radius, zero
+beyond, along the unit vector from j to i, with the same 1/|p_ij|^2 weight. The controller passes
+Delta_d as the outer radius: Gazi & Passino's attraction acts on every neighbour, and with D2 a
+robot released beyond 1.5 D1 of the others would never join them. The wind plays no part, so the swarm
 packs into a 2-D cluster with neighbour distances near D1 rather than a line.
 """
 
