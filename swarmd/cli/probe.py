@@ -1,0 +1,380 @@
+"""`swarm probe`: find and identify the robot's devices; `swarm gas-calibrate`: record clean-air R0.
+
+    swarm probe [--roomba PORT] [--urg PORT] [--gas PORT] [--config robot.toml] [--json] [--move]
+
+Each device is probed on its own; one that fails gets an "error" line saying what to check
+(wrong baud, robot asleep, permission denied, no reply) and the exit status is 1. --move drives a
+short, slow test (5 cm/s, 1 s forwards and 1 s back, stopping on any hazard) and reports the
+odometry. Ports are pyserial URLs: a device node, a pty, or socket://host:port.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from drivers.base import DriverFault
+from swarmd.errors import ConfigError
+
+ROOMBA_QUERY = (7, 9, 10, 11, 12, 21, 22, 23, 25, 26, 35, 43, 44)
+MOVE_SPEED_MPS = 0.05
+MOVE_SECONDS = 1.0
+
+
+# ----------------------------------------------------------------- arguments
+
+def _channel(text: str) -> dict:
+    """NAME:MODEL:R_LOAD_OHM[:V_SUPPLY]"""
+    parts = text.split(":")
+    if not 3 <= len(parts) <= 4:
+        raise argparse.ArgumentTypeError(f"--channel={text!r}: expected NAME:MODEL:R_LOAD_OHM[:V_SUPPLY]")
+    try:
+        ch = {"name": parts[0], "model": parts[1], "r_load_ohm": float(parts[2])}
+        if len(parts) == 4:
+            ch["v_supply"] = float(parts[3])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--channel={text!r}: R_LOAD_OHM and V_SUPPLY must be numbers") from None
+    return ch
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", default=None, help="robot config TOML: ports and gas channels from its [driver] table")
+    p.add_argument("--gas", metavar="PORT", default=None, help="gas ADC bridge port")
+    p.add_argument("--channel", action="append", type=_channel, default=None,
+                   help="gas channel NAME:MODEL:R_LOAD_OHM[:V_SUPPLY] (repeat; default: tgs2620, 10 kOhm, 5 V each)")
+    p.add_argument("--calibration", default=None, help="gas calibration JSON (R0 per channel)")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("probe", help="find and identify the Roomba, URG and gas bridge",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--roomba", metavar="PORT", default=None, help="Roomba / Create 2 serial port")
+    p.add_argument("--baud", type=int, default=None, help="Roomba baud (default: probe 115200, 57600, 19200)")
+    p.add_argument("--urg", metavar="PORT", default=None, help="Hokuyo URG-04LX port")
+    _add_common(p)
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.add_argument("--move", action="store_true", help="drive a short, slow, bounded test (needs --roomba)")
+    p.set_defaults(func=run_probe)
+
+    c = subparsers.add_parser("gas-calibrate", help="record clean-air R0 of each gas channel into a JSON file")
+    _add_common(c)
+    c.add_argument("--seconds", type=float, default=60.0, help="recording time in clean air (default 60)")
+    c.add_argument("--warmup", type=float, default=0.0, help="seconds to discard first (default 0)")
+    c.add_argument("--out", required=True, help="calibration JSON to write")
+    c.set_defaults(func=run_calibrate)
+
+
+def _driver_table(path: str | None) -> dict:
+    if not path:
+        return {}
+    try:
+        doc = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ConfigError("--config", path, "no such file") from None
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError("--config", path, f"not a readable TOML file ({exc})") from None
+    d = doc.get("driver", {})
+    if not isinstance(d, dict):
+        raise ConfigError("--config", path, "[driver] must be a table")
+    return d
+
+
+def _resolve(args) -> dict:
+    """Ports and gas channels from the command line, falling back to --config."""
+    d = _driver_table(args.config)
+    out = {}
+    for dev in ("roomba", "urg", "gas"):
+        port = getattr(args, dev, None) or (d.get(dev) or {}).get("port")
+        out[dev] = port
+    gas_table = d.get("gas") or {}
+    out["channels"] = args.channel or gas_table.get("channels")
+    out["calibration"] = args.calibration or gas_table.get("calibration")
+    out["baud"] = getattr(args, "baud", None) or (d.get("roomba") or {}).get("baud")
+    out["model"] = (d.get("roomba") or {}).get("model", "create2")
+    return out
+
+
+# ----------------------------------------------------------------- devices
+
+def probe_roomba(port: str, baud: int | None = None, model: str = "create2", move: bool = False) -> dict:
+    from drivers.roomba import oi
+    from drivers.roomba.base import CHARGING, CLIFFS, RoombaBase
+
+    base = RoombaBase(port, baud, model)
+    try:
+        base.transport.open()
+        rate = base.probe_baud()
+        v = base.query(ROOMBA_QUERY)
+        mode = v["oi_mode"]
+        info = {
+            "port": port, "baud": rate,
+            "oi_mode": oi.Mode(mode).name.lower() if 0 <= mode <= 3 else f"unknown ({mode})",
+            "battery_voltage_v": round(v["voltage_v"], 3), "current_a": round(v["current_a"], 3),
+            "charge_mah": v["charge_mah"], "capacity_mah": v["capacity_mah"],
+            "charging_state": CHARGING.get(v["charging_state"], str(v["charging_state"])),
+            "bumps": {"left": v["bump_left"], "right": v["bump_right"]},
+            "wheel_drops": {"left": v["wheel_drop_left"], "right": v["wheel_drop_right"]},
+            "cliffs": {c.removeprefix("cliff_"): bool(v[c]) for c in CLIFFS},
+            "encoder_counts": {"left": v["left_encoder_counts"], "right": v["right_encoder_counts"]},
+        }
+        if mode == 4:
+            info["hint"] = "mode reads one too high: set driver.roomba.mode_report_offset = 1"
+    finally:
+        base.transport.close()
+    if move:
+        info["move"] = move_test(port, rate, model)
+    return info
+
+
+def move_test(port: str, baud: int, model: str) -> dict:
+    """Forwards then back at 5 cm/s for 1 s each, in Safe mode; stops at once on any hazard."""
+    from drivers.roomba.base import RoombaBase
+
+    base = RoombaBase(port, baud, model, v_max_mps=0.1)
+    base.open()
+    try:
+        t0 = time.monotonic()
+        while base.state().frames < 2:
+            if time.monotonic() - t0 > 1.0:
+                raise DriverFault("serial:roomba", "no sensor stream after entering Safe mode")
+            time.sleep(0.02)
+        start = base.state().pose.copy()
+        out = {"ok": True}
+        for label, v in (("forward", MOVE_SPEED_MPS), ("back", -MOVE_SPEED_MPS)):
+            t_end = time.monotonic() + MOVE_SECONDS
+            while time.monotonic() < t_end:
+                faults = set(base.faults()) - {"stale:roomba"}
+                if faults:
+                    base.stop()
+                    out.update(ok=False, stopped_by=sorted(faults), during=label)
+                    break
+                base.drive(v, 0.0)
+                time.sleep(0.05)
+            base.stop()
+            if not out["ok"]:
+                break
+            p = base.state().pose
+            out[f"{label}_odometry_m"] = round(float(math.hypot(*(p[:2] - start[:2]))), 4)
+            time.sleep(0.3)
+        end = base.state().pose
+        out["final_offset_m"] = round(float(math.hypot(*(end[:2] - start[:2]))), 4)
+        return out
+    finally:
+        base.close()
+
+
+def probe_urg(port: str) -> dict:
+    from drivers.urg.ranger import UrgRanger, fov_deg
+
+    urg = UrgRanger(port)
+    try:
+        urg.transport.open()
+        urg.handshake()
+        scan = urg.grab()
+        finite = scan.ranges[np.isfinite(scan.ranges)]
+        return {
+            "port": port, "model": urg.params.get("MODL", ""), "firmware": urg.version.get("FIRM", ""),
+            "serial": urg.version.get("SERI", ""), "protocol": urg.version.get("PROT", ""),
+            "params": urg.params, "steps": int(scan.ranges.size), "valid_returns": int(finite.size),
+            "min_range_m": round(float(finite.min()), 3) if finite.size else None,
+            "max_range_m": round(float(finite.max()), 3) if finite.size else None,
+            "fov_deg": round(fov_deg(scan.angles), 1),
+        }
+    finally:
+        try:
+            if urg.transport.is_open:
+                from drivers.urg import scip
+                urg.transport.write(scip.qt())
+        except DriverFault:
+            pass
+        urg.transport.close()
+
+
+def _gas_bridge(port: str, channels, calibration: str | None, n_default: int | None = None):
+    from drivers.gas import calibration as cal
+    from drivers.gas.bridge import Channel, GasBridge
+
+    r0 = cal.load(calibration, "--calibration") if calibration else {}
+    if channels:
+        chans = []
+        for i, ch in enumerate(channels):
+            if not isinstance(ch, dict) or "name" not in ch:
+                raise ConfigError(f"driver.gas.channels[{i}]", ch, "needs at least a name")
+            chans.append(Channel(ch["name"], ch.get("model", "tgs2620"), float(ch.get("r_load_ohm", 10e3)),
+                                 float(ch.get("v_supply", 5.0)), ch.get("wiring", "load"),
+                                 ch.get("r0_ohm") or r0.get(ch["name"])))
+    else:
+        chans = [Channel(f"ch{i}", r0_ohm=r0.get(f"ch{i}")) for i in range(n_default or 1)]
+    return GasBridge(port, chans)
+
+
+def probe_gas(port: str, channels=None, calibration: str | None = None) -> dict:
+    from drivers.gas.bridge import GasBridge
+
+    if not channels:  # ask the bridge how many channels it has
+        b0 = GasBridge(port, [])
+        b0.transport.open()
+        try:
+            n = b0.identify().channels
+        finally:
+            b0.transport.close()
+    else:
+        n = None
+    bridge = _gas_bridge(port, channels, calibration, n)
+    bridge.open()
+    try:
+        t_end = time.monotonic() + 2.0
+        while bridge.latest() is None and time.monotonic() < t_end:
+            time.sleep(0.02)
+        r = bridge.latest()
+        if r is None:
+            raise DriverFault("stale:gas", f"bridge on {port} answered ID but sent no samples within 2 s")
+        out = {"port": port, "bridge": bridge.ident.name, "firmware": bridge.ident.firmware,
+               "rate_hz": bridge.ident.rate_hz, "channels": []}
+        for i, (c, m) in enumerate(zip(bridge.channels, bridge.models)):
+            r0, src = (c.r0_ohm, "calibration") if c.r0_ohm else (m.r0_typical_ohm, "typical")
+            rs = float(r.rs_ohm[i])
+            out["channels"].append({
+                "name": c.name, "model": m.name, "voltage_v": round(float(r.volts[i]), 4),
+                "rs_ohm": round(rs, 1) if math.isfinite(rs) else None,
+                "rs_r0": round(rs / r0, 4) if math.isfinite(rs) else None, "r0_ohm": r0, "r0_source": src,
+                "in_range": c.name not in r.out_of_range})
+        out["bad_lines"] = bridge.parser.bad_lines
+        return out
+    finally:
+        bridge.close()
+
+
+# ----------------------------------------------------------------- commands
+
+def _error(exc: BaseException) -> dict:
+    cause = getattr(exc, "cause", type(exc).__name__)
+    detail = getattr(exc, "detail", "") or str(exc)
+    return {"error": detail, "cause": cause}
+
+
+def run_probe(args) -> int:
+    r = _resolve(args)
+    if not (r["roomba"] or r["urg"] or r["gas"]):
+        raise ConfigError("--roomba/--urg/--gas", None, "name at least one port (or --config with ports)")
+    if args.move and not r["roomba"]:
+        raise ConfigError("--move", True, "needs --roomba")
+    report: dict = {}
+    jobs = [("roomba", lambda: probe_roomba(r["roomba"], r["baud"], r["model"], args.move)),
+            ("urg", lambda: probe_urg(r["urg"])),
+            ("gas", lambda: probe_gas(r["gas"], r["channels"], r["calibration"]))]
+    for name, job in jobs:
+        if not r[name]:
+            continue
+        try:
+            report[name] = job()
+        except (DriverFault, OSError) as exc:
+            report[name] = _error(exc)
+    ok = all("error" not in v for v in report.values())
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        _print_human(report)
+    return 0 if ok else 1
+
+
+def _print_human(report: dict) -> None:
+    for name, info in report.items():
+        if "error" in info:
+            print(f"{name}: ERROR {info['error']}")
+            continue
+        if name == "roomba":
+            print(f"roomba: {info['port']} at {info['baud']} baud, mode {info['oi_mode']}, "
+                  f"battery {info['battery_voltage_v']:.2f} V {info['current_a']:+.3f} A "
+                  f"{info['charge_mah']}/{info['capacity_mah']} mAh ({info['charging_state']})")
+            print(f"  bumps {info['bumps']} wheel drops {info['wheel_drops']} cliffs {info['cliffs']}")
+            print(f"  encoders {info['encoder_counts']}")
+            if "move" in info:
+                print(f"  move test: {info['move']}")
+        elif name == "urg":
+            print(f"urg: {info['model']} firmware {info['firmware']} serial {info['serial']}")
+            print(f"  scan: {info['steps']} steps, {info['valid_returns']} valid, "
+                  f"range {info['min_range_m']}..{info['max_range_m']} m over {info['fov_deg']} deg")
+        elif name == "gas":
+            print(f"gas: {info['bridge']} firmware {info['firmware']} at {info['rate_hz']} Hz")
+            for ch in info["channels"]:
+                print(f"  {ch['name']} ({ch['model']}): {ch['voltage_v']:.3f} V, Rs {ch['rs_ohm']} ohm, "
+                      f"Rs/R0 {ch['rs_r0']} (R0 {ch['r0_source']})" + ("" if ch["in_range"] else "  OUT OF RANGE"))
+
+
+def run_calibrate(args) -> int:
+    from tqdm import tqdm
+
+    from drivers.gas import calibration as cal
+
+    r = _resolve(args)
+    if not r["gas"]:
+        raise ConfigError("--gas", None, "name the gas bridge port (or --config with [driver.gas] port)")
+    if not args.seconds > 0:
+        raise ConfigError("--seconds", args.seconds, "must be > 0")
+    if args.warmup < 0:
+        raise ConfigError("--warmup", args.warmup, "must be >= 0")
+    n = None
+    if not r["channels"]:
+        from drivers.gas.bridge import GasBridge
+        b0 = GasBridge(r["gas"], [])
+        b0.transport.open()
+        try:
+            n = b0.identify().channels
+        finally:
+            b0.transport.close()
+    bridge = _gas_bridge(r["gas"], r["channels"], None, n)
+    bridge.open()
+    rows, last_seq = [], None
+    try:
+        t_start = time.monotonic()
+        total = args.warmup + args.seconds
+        with tqdm(total=round(total, 1), unit="s", desc="gas calibration", file=sys.stderr) as bar:
+            while (now := time.monotonic()) - t_start < total:
+                bar.n = round(min(now - t_start, total), 1)
+                bar.refresh()
+                g = bridge.latest()
+                if g is not None and g.seq != last_seq:
+                    last_seq = g.seq
+                    if now - t_start >= args.warmup:
+                        rows.append(g.rs_ohm.copy())
+                time.sleep(0.02)
+    finally:
+        bridge.close()
+    if not rows:
+        raise DriverFault("stale:gas", f"no samples from {r['gas']} during {args.seconds:g} s")
+    r0, spread = cal.clean_air_r0(np.array(rows))
+    doc = cal.build([c.name for c in bridge.channels], [m.name for m in bridge.models], r0, spread, len(rows))
+    cal.save(args.out, doc)
+    for ch in doc["channels"]:
+        note = "" if ch["settled"] else "  NOT SETTLED: warm it up longer and repeat"
+        print(f"{ch['name']} ({ch['model']}): R0 {ch['r0_ohm']:.0f} ohm, spread {100 * ch['spread']:.2f} %{note}")
+    print(f"wrote {args.out} ({len(rows)} samples)")
+    return 0
+
+
+def main(argv=None) -> int:
+    """Standalone entry (python -m swarmd.cli.probe probe ...), same behaviour as `swarm probe`."""
+    parser = argparse.ArgumentParser(prog="swarm")
+    sub = parser.add_subparsers(dest="command", required=True)
+    register(sub)
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ConfigError as exc:
+        print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except DriverFault as exc:
+        print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
