@@ -29,15 +29,16 @@ EXAMPLE_MAP = MAPS_DIR / "lab.yaml"
 
 
 def read_pgm(path: str | Path) -> np.ndarray:
-    """Read a P5 (binary) or P2 (ascii) PGM into a (rows, cols) integer array and its maxval.
+    """Read a P5 (binary) or P2 (ascii) PGM into a (rows, cols) uint16 array (row 0 = top).
 
-    Returns an array of dtype uint16 with attribute-free values; use `read_pgm_maxval` for maxval.
+    Use `read_pgm_with_maxval` to get the image's maxval as well.
     """
     img, _ = read_pgm_with_maxval(path)
     return img
 
 
 def read_pgm_with_maxval(path: str | Path) -> tuple[np.ndarray, int]:
+    """(image, maxval) of a P5 or P2 PGM; a malformed file raises ConfigError naming the part."""
     p = Path(path)
     try:
         data = p.read_bytes()

@@ -202,7 +202,11 @@ class WorldConfig(_Model):
 
     @classmethod
     def from_file(cls, path: str | Path) -> "WorldConfig":
-        """Load a world config file: .toml or .json (the whole file is the world table)."""
+        """Load a world config file: .toml or .json (the whole file is the world table).
+
+        Relative `plume.path` and `arena.map` are looked up in the working directory first,
+        then next to the config file.
+        """
         p = Path(path)
         suffix = p.suffix.lower()
         if suffix not in (".toml", ".json"):
@@ -217,6 +221,9 @@ class WorldConfig(_Model):
             data = tomllib.loads(text) if suffix == ".toml" else json.loads(text)
         except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
             raise ConfigError("world.path", str(path), f"not valid {suffix[1:].upper()}: {exc}") from None
+        if isinstance(data, dict):
+            _resolve_beside(data, ("plume", "path"), p.parent)
+            _resolve_beside(data, ("arena", "map"), p.parent)
         return cls.model_validate(data)
 
     def gas_threshold(self) -> float:
@@ -226,6 +233,16 @@ class WorldConfig(_Model):
     def gas_release_level(self) -> float:
         """Reading below which a detection clears (hysteresis)."""
         return self.gas_threshold() * (1.0 - self.gas.hysteresis_fraction)
+
+
+def _resolve_beside(data: dict, keys: tuple[str, str], base: Path) -> None:
+    """A relative file path in a config file that exists next to the file is taken from there."""
+    section = data.get(keys[0])
+    if not isinstance(section, dict) or not isinstance(section.get(keys[1]), str):
+        return
+    rel = Path(section[keys[1]])
+    if not rel.is_absolute() and not rel.exists() and (base / rel).exists():
+        section[keys[1]] = str(base / rel)
 
 
 def _config_error(exc: ValidationError, data: dict) -> ConfigError:

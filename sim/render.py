@@ -102,7 +102,8 @@ def draw_snapshot(ax, world, links=None, show_plume: bool = True, title: str | N
     _draw_wind(ax, world)
     ids = world.robot_ids
     poses = np.array([world.poses()[r] for r in ids]).reshape(-1, 3)
-    detecting = [world.observe(r).detection for r in ids]
+    flags = world.detections()
+    detecting = [flags[r] for r in ids]
     _draw_robots(ax, poses, world.radius, detecting, _link_indices(world, links))
     sx, sy = world.plume.source_xy
     ax.plot([sx], [sy], marker="*", ms=12, color="gold", mec="k", zorder=7)

@@ -118,6 +118,10 @@ class World:
         """True pose [x, y, theta] of every robot."""
         return {rid: self._poses[i].copy() for i, rid in enumerate(self._ids)}
 
+    def detections(self) -> dict[str, bool]:
+        """Each robot's current gas detection flag (what observe() would report)."""
+        return {rid: bool(self.gas.detected[i]) for i, rid in enumerate(self._ids)}
+
     def add_robot(self, robot_id: str, pose=(0.0, 0.0, 0.0)) -> None:
         """Place a new robot; its disc must be free of obstacles and of other robots."""
         if not isinstance(robot_id, str) or not robot_id:

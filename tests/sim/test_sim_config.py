@@ -79,3 +79,19 @@ def test_from_file_errors(tmp_path):
     with pytest.raises(ConfigError) as info:
         WorldConfig.from_file(nested)
     assert info.value.field == "gas.tau_s"
+
+
+def test_from_file_finds_frames_next_to_it(tmp_path, monkeypatch):
+    import numpy as np
+
+    from sim.plumes.frames import write_frames
+    from sim.world import World
+
+    d = tmp_path / "exp"
+    d.mkdir()
+    write_frames(d / "fluent.npz", [0.0], [0.0, 30.0], [0.0, 40.0], np.ones((1, 2, 2)))
+    (d / "world.toml").write_text('[plume]\nmodel = "file"\npath = "fluent.npz"\n')
+    monkeypatch.chdir(tmp_path)
+    c = WorldConfig.from_file(d / "world.toml")
+    assert c.plume.path == str(d / "fluent.npz")
+    assert World(c, seed=0).plume.concentration(np.array([[10.0, 10.0]]))[0] == 1.0
