@@ -17,6 +17,7 @@ from swarmd.errors import ConfigError, SwarmdError
 COMMAND_MODULES = (
     "sim",
     "science",
+    "trials",
 )
 
 
