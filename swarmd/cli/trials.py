@@ -87,6 +87,15 @@ def _execute(store, campaign_id: int, spec, args) -> int:
     from swarmd.supervisor.campaign import execute
     from swarmd.supervisor.runner import make_runner
 
+    import signal
+
+    def _interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    # SIGTERM (and SIGINT even when started in the background, where it is ignored) stop the
+    # campaign cleanly: the agents are shut down, the current trial stays pending for resume.
+    signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGINT, _interrupt)
     runner = make_runner(spec, store, quiet=not args.verbose)
     try:
         counts = execute(store, campaign_id, runner, progress=not args.no_progress, limit=args.limit)
