@@ -125,6 +125,16 @@ def write_toml(path: Path, data: dict) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
+def _die_with_parent() -> None:
+    """In the agent child: get SIGTERM when the launcher dies, even by SIGKILL (Linux prctl)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG = 1
+    except OSError:
+        pass
+
+
 class SimSwarm:
     """The sim server plus N agent processes. Use as a context manager."""
 
@@ -200,7 +210,7 @@ class SimSwarm:
         logf = open(agents_dir / f"{rid}.log", "ab")
         return subprocess.Popen(
             [sys.executable, "-m", "swarmd.agent_main", "--config", str(cfg_path), "--log-level", self.agent_log_level],
-            stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent,
         )
 
     @staticmethod

@@ -112,3 +112,27 @@ def test_ten_robots_form_a_cross_wind_line():
     fm, ok = _gaps_ok(out)
     assert ok, fm
     assert fm["n_groups"] == 1 and out["collisions"] == 0
+
+
+def test_agents_die_with_a_killed_launcher(tmp_path):
+    """SIGKILL of the launcher (e.g. a supervisor) must not leave agent processes behind."""
+    import os
+    import subprocess
+    import sys
+
+    script = tmp_path / "launch.py"
+    script.write_text(
+        "import os\nfrom sim.launcher import SimSwarm\n"
+        "s = SimSwarm(2, seed=1); s.start()\n"
+        "print(' '.join(str(p.pid) for p in s.procs.values()), flush=True)\n"
+        "os.kill(os.getpid(), 9)\n"
+    )
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    pids = [int(p) for p in r.stdout.split()]
+    assert len(pids) == 2
+    deadline = time.monotonic() + 10
+    alive = pids
+    while alive and time.monotonic() < deadline:
+        alive = [p for p in pids if os.path.exists(f"/proc/{p}") and "zombie" not in open(f"/proc/{p}/status").read()]
+        time.sleep(0.1)
+    assert not alive
