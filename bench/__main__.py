@@ -9,6 +9,9 @@ import time
 BENCH_MODULES = [
     "bench.coverage_speed",
     "bench.sweep_time",
+    "bench.world_speed",
+    "bench.lockstep",
+    "bench.campaign_time",
 ]
 
 
