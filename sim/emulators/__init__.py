@@ -111,4 +111,30 @@ def driver_config(em: EmulatedRobot, rate_hz: float = 10.0) -> dict:
     return cfg
 
 
-__all__ = ["EmulatedRobot", "driver_config", "DEFAULT_GAS_CHANNELS"]
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(float(v)) if isinstance(v, float) else str(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items() if x is not None) + "}"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def toml_text(data: dict, _prefix: str = "") -> str:
+    """A nested dict as TOML: sub-dicts become [a.b] tables, lists of dicts inline tables,
+    None values are left out. Enough for agent configs carrying a hardware [driver] table."""
+    scalars = [f"{k} = {_toml_value(v)}" for k, v in data.items() if v is not None and not isinstance(v, dict)]
+    out = "\n".join(scalars) + ("\n" if scalars else "")
+    for k, v in data.items():
+        if isinstance(v, dict):
+            name = f"{_prefix}{k}"
+            out += f"\n[{name}]\n" + toml_text(v, name + ".")
+    return out
+
+
+__all__ = ["EmulatedRobot", "driver_config", "toml_text", "DEFAULT_GAS_CHANNELS"]
