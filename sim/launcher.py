@@ -154,7 +154,8 @@ class SimSwarm:
         self.swarm_id = check_id("swarm_id", swarm_id or f"sim{os.getpid()}")
         if endpoint is None:
             endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-        ZenohSettings(listen=[endpoint])  # validates the endpoint's shape
+        if not isinstance(endpoint, str) or not endpoint.startswith("tcp/") or ":" not in endpoint[4:]:
+            raise ConfigError("--endpoint", endpoint, "must be tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447")
         self.endpoint = endpoint
         self.control = dict(control or {})
         self._tmp = None
