@@ -195,11 +195,14 @@ class RoombaBase:
                 except DriverFault:
                     pass
         new = tuple(hazards)
-        if new and set(new) - set(self._hazards):
-            self.stop()  # first thing: stop the wheels
-            self.safety_stops += 1
+        fresh = bool(set(new) - set(self._hazards))
+        # Publish the hazard before stopping, so that a drive() racing in from another thread
+        # after the stop is already refused.
         self._hazards = new
         self._latched.update(new)  # a 15 ms bump must still show in the next observation
+        if fresh:
+            self.stop()  # first thing: stop the wheels
+            self.safety_stops += 1
         with self._lock:
             st = self._state
             dt = now - st.t if st.frames else 0.0
