@@ -148,4 +148,4 @@ if [ "$system" = 1 ]; then
     say "systemd is not running here: enable ${units[*]} by hand"
   fi
 fi
-say "done. Next: edit /etc/swarmd/robot.toml, then: systemctl start swarmd; journalctl -u swarmd -f"
+say "done. Next: edit /etc/swarmd/robot.toml; $prefix/venv/bin/swarmd --config /etc/swarmd/robot.toml --check; systemctl start swarmd"
