@@ -23,7 +23,7 @@ def explain_open_error(port: str, exc: BaseException) -> str:
     text = str(exc)
     if err == errno.EACCES or "Permission denied" in text:
         return (f"permission denied on {port}: add your user to the 'dialout' group "
-                f"(sudo usermod -aG dialout $USER, then log in again) or install deploy/udev rules")
+                f"(sudo usermod -aG dialout $USER, then log in again) or add a udev rule for the device")
     if err == errno.ENOENT or "No such file" in text or "could not open port" in text and "No such" in text:
         return f"no such device {port}: is it plugged in? (see ls /dev/serial/by-id/)"
     if err == errno.EBUSY or "busy" in text.lower():

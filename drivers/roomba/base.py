@@ -83,9 +83,10 @@ class RoombaBase:
             reply = self._query(PROBE_IDS)
             if reply is not None:
                 mode = reply["oi_mode"] - self.mode_report_offset
-                if 0 <= mode <= 3 and 5.0 <= reply["voltage_v"] <= 25.0:
-                    self.probe_info = {"baud": rate, "oi_mode": oi.Mode(mode).name.lower(),
-                                       "voltage_v": reply["voltage_v"]}
+                # 4 is plausible too: some Roomba 6xx report the mode one too high
+                if 0 <= mode <= 4 and 5.0 <= reply["voltage_v"] <= 25.0:
+                    name = oi.Mode(mode).name.lower() if mode <= 3 else f"unknown ({mode})"
+                    self.probe_info = {"baud": rate, "oi_mode": name, "voltage_v": reply["voltage_v"]}
                     return rate
         tried = ", ".join(str(r) for r in rates)
         raise DriverFault("serial:roomba", f"no reply from the robot on {self.port} at {tried} baud: "

@@ -124,8 +124,9 @@ def probe_roomba(port: str, baud: int | None = None, model: str = "create2", mov
             "cliffs": {c.removeprefix("cliff_"): bool(v[c]) for c in CLIFFS},
             "encoder_counts": {"left": v["left_encoder_counts"], "right": v["right_encoder_counts"]},
         }
-        if mode == 4:
-            info["hint"] = "mode reads one too high: set driver.roomba.mode_report_offset = 1"
+        if mode in (2, 4):  # the probe's Start leaves the robot in Passive (1)
+            info["hint"] = ("the OI mode reads one too high right after Start (a Roomba 6xx bug): "
+                            "set driver.roomba.mode_report_offset = 1")
     finally:
         base.transport.close()
     if move:

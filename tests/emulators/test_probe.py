@@ -75,6 +75,17 @@ def test_probe_failures_have_clear_messages(tmp_path, capsys):
     assert rc == 1 and "no reply to ID" in capsys.readouterr().out
 
 
+def test_probe_hints_at_the_6xx_mode_bug(capsys):
+    r = RoombaEmulator(mode_report_offset=1)  # a 6xx reporting every mode one too high
+    try:
+        assert probe.main(["probe", "--roomba", r.path, "--json"]) == 0
+    finally:
+        r.close()
+    ro = json.loads(capsys.readouterr().out)["roomba"]
+    # right after Start the robot is Passive; reading Safe there is the off-by-one bug
+    assert ro["oi_mode"] == "safe" and "mode_report_offset = 1" in ro["hint"]
+
+
 def test_probe_argument_errors_exit_2(capsys):
     assert probe.main(["probe"]) == 2
     assert "--roomba/--urg/--gas" in capsys.readouterr().err
