@@ -11,7 +11,7 @@ import zenoh
 
 from swarmd.zenoh_config import TlsSettings, ZenohSettings, free_tcp_port, to_zenoh_config
 
-from conftest import Inbox, certs_command, client_config, publish_until_matched, rewrite
+from deploy_helpers import Inbox, certs_command, client_config, publish_until_matched, rewrite
 
 
 def certs(*args, check=True):

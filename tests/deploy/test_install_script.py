@@ -7,7 +7,7 @@ import shutil
 import stat
 import subprocess
 
-from conftest import REPO
+from deploy_helpers import REPO
 
 SCRIPT = REPO / "deploy" / "install.sh"
 

@@ -11,7 +11,7 @@ import pytest
 
 from swarmd.zenoh_config import free_tcp_port
 
-from conftest import Inbox, RouterProcess, client_config, publish_until_matched, rewrite, router_command
+from deploy_helpers import Inbox, RouterProcess, client_config, publish_until_matched, rewrite, router_command
 
 
 def test_two_clients_exchange_state_through_the_router(start_router, sessions):

@@ -11,7 +11,7 @@ import zenoh
 
 from swarmd.zenoh_config import to_zenoh_config
 
-from conftest import REPO, ZENOH_DIR
+from deploy_helpers import REPO, ZENOH_DIR
 
 CONFIGS = sorted(ZENOH_DIR.glob("*.json5"))
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import REPO
+from deploy_helpers import REPO
 
 UNITS = REPO / "deploy" / "systemd"
 AGENT = UNITS / "swarmd.service"

@@ -7,7 +7,7 @@ import re
 import shutil
 import subprocess
 
-from conftest import REPO
+from deploy_helpers import REPO
 
 RULES = REPO / "deploy" / "udev" / "99-swarmd.rules"
 TOKEN = re.compile(r'\s*([A-Z_]+(?:\{[^}]+\})?)\s*(==|!=|\+=|-=|:=|=)\s*"([^"]*)"\s*(?:,|$)')

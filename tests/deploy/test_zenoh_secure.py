@@ -16,7 +16,7 @@ import zenoh
 
 from swarmd.zenoh_config import ZenohSettings, free_tcp_port, to_zenoh_config
 
-from conftest import Inbox, client_config, publish_until_matched, rewrite
+from deploy_helpers import Inbox, client_config, publish_until_matched, rewrite
 
 PASSWORDS = {"robot01": "pw-robot01-x7", "robot02": "pw-robot02-k2", "supervisor": "pw-sup-q9", "observer": "pw-obs-z4"}
 
