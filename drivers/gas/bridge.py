@@ -73,15 +73,11 @@ class GasBridge:
         n = len(self.channels)
         if len(sample.counts) < n:
             raise DriverFault("gas", f"bridge sent {len(sample.counts)} channels, config has {n}")
-        ratio = sample.ratios[:n]
-        volts = ratio * sample.vref_v
-        # Vout/Vc with Vc the configured supply; ratiometric if the ADC reference is Vc itself.
-        rel = volts / self.v_supply
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rs_load = self.r_load * (1.0 - rel) / rel
-            rs_sensor = self.r_load * rel / (1.0 - rel)
-        rs = np.where(self.wiring_sensor, rs_sensor, rs_load)
-        rs = np.where(np.isnan(rs), np.inf, np.maximum(rs, 0.0))
+        volts = sample.ratios[:n] * sample.vref_v
+        # Vout against each channel's configured Vc: ratiometric when the ADC reference is Vc.
+        rs = np.where(self.wiring_sensor,
+                      sensors.rs_from_vout(volts, self.r_load, self.v_supply, "sensor"),
+                      sensors.rs_from_vout(volts, self.r_load, self.v_supply, "load"))
         return volts, rs
 
     def reading_from(self, sample: protocol.GasSample, t: float) -> GasReading:

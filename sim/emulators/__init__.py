@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import tempfile
 
 import numpy as np
@@ -39,6 +40,7 @@ class EmulatedRobot:
         self.world = world
         self.robot_id = robot_id
         self.geometry = geometry
+        self._own_dir = link_dir is None
         self.link_dir = link_dir or tempfile.mkdtemp(prefix=f"swarmd-emu-{robot_id}-")
         self.roomba = RoombaEmulator(self.link_dir, roomba_baud, geometry)
         self.urg = UrgEmulator(self.link_dir) if laser else None
@@ -89,6 +91,11 @@ class EmulatedRobot:
         for dev in (self.roomba, self.urg, self.gas):
             if dev is not None:
                 dev.close()
+        if self._own_dir:
+            try:
+                os.rmdir(self.link_dir)
+            except OSError:
+                pass
 
 
 def driver_config(em: EmulatedRobot, rate_hz: float = 10.0) -> dict:

@@ -29,6 +29,7 @@ class PtyDevice:
     tick_period_s = 0.01
 
     def __init__(self, link_dir: str | None = None, baudrate: int | None = None):
+        self._own_dir = link_dir is None
         self.link_dir = link_dir or tempfile.mkdtemp(prefix="swarmd-pty-")
         self.path = os.path.join(self.link_dir, self.name)
         self.baudrate = baudrate  # None: accept any line speed (USB CDC-ACM devices)
@@ -146,3 +147,8 @@ class PtyDevice:
         self._thread.join(timeout=1.0)
         if self._plugged.is_set():
             self.unplug()
+        if self._own_dir:
+            try:
+                os.rmdir(self.link_dir)
+            except OSError:
+                pass

@@ -168,15 +168,15 @@ def test_observe_and_drive_through_the_real_drivers(rig):
         assert obs.ranges[ahead] == pytest.approx(truth.ranges[k], abs=0.01)  # wall 4 m ahead
         assert obs.extra["voltage_v"] == pytest.approx(16.1) and obs.extra["oi_mode"] == 2
         t0 = time.monotonic()
-        while time.monotonic() - t0 < 1.5:
+        while time.monotonic() - t0 < 8.0 and np.hypot(*(rig.world.poses()["r1"][:2] - [4.0, 3.0])) < 0.15:
             drv.act(Command(0.2, 0.3))
             obs = drv.observe(1.0)
         drv.act(STOP)
-        time.sleep(0.4)
+        wait_for(lambda: rig.em.command() == Command(0.0, 0.0) and abs(rig.world.observe("r1").velocity[0]) < 1e-9)
+        time.sleep(0.1)  # a few stream frames after the last world step
         obs = drv.observe(1.0)
         true_pose = rig.world.poses()["r1"]
-        moved = np.hypot(*(true_pose[:2] - [4.0, 3.0]))
-        assert moved > 0.1
+        assert np.hypot(*(true_pose[:2] - [4.0, 3.0])) >= 0.15
         # odometry from the emulated encoder counts tracks the world within a few ticks
         assert obs.pose[:2] == pytest.approx(true_pose[:2], abs=0.01)
         assert obs.pose[2] == pytest.approx(true_pose[2], abs=0.02)

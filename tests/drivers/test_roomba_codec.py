@@ -7,7 +7,7 @@ import pytest
 
 from drivers.roomba import oi
 from drivers.roomba.packets import (
-    FIELDS, GROUPS, PACKETS, PacketLengthError, decode_packet, decode_reply, encode_packet,
+    GROUPS, PACKETS, PacketLengthError, decode_packet, decode_reply, encode_packet,
     encode_reply,
 )
 from drivers.roomba.stream import (

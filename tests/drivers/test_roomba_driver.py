@@ -7,7 +7,6 @@ import errno
 import serial
 import time
 
-import numpy as np
 import pytest
 
 from drivers.base import DriverFault
@@ -146,17 +145,15 @@ def test_odometry_through_the_emulator_wraps_both_ways(emu, base):
     for _ in range(50):  # 0.5 m forwards in 1 cm steps while frames stream
         emu.advance(0.01, 0.01)
         time.sleep(0.004)
-    time.sleep(0.1)
     assert emu.enc[0] < 0  # the counter wrapped
-    assert base.state().pose[0] - start[0] == pytest.approx(0.5, abs=2 * g.m_per_tick)
+    wait_for(lambda: abs(base.state().pose[0] - start[0] - 0.5) <= 2 * g.m_per_tick)
     base.drive(-0.2, 0.0)
     wait_for(lambda: emu.right_mm_s < 0)
     for _ in range(50):
         emu.advance(0.01, 0.01)
         time.sleep(0.004)
-    time.sleep(0.1)
     assert emu.enc[0] > 0  # wrapped back
-    assert base.state().pose[0] == pytest.approx(start[0], abs=2 * g.m_per_tick)
+    wait_for(lambda: abs(base.state().pose[0] - start[0]) <= 2 * g.m_per_tick)
 
 
 def test_bump_stops_the_wheels_at_once_and_allows_only_backing_away(emu, base):

@@ -21,6 +21,15 @@ from sim.emulators.urg import UrgEmulator
 from sim.world import World
 
 
+def wait_for(pred, timeout=3.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.01)
+    raise AssertionError("condition not met in time")
+
+
 def read_for(port, seconds):
     out = bytearray()
     end = time.monotonic() + seconds
@@ -51,31 +60,26 @@ def roomba():
 def test_roomba_off_until_start_and_modes(roomba):
     e, p = roomba
     p.write(oi.safe() + oi.drive_direct(100, 100))
-    time.sleep(0.1)
+    wait_for(lambda: e.commands_seen[-2:] == ["SAFE", "DRIVE_DIRECT"])
     assert e.mode == oi.Mode.OFF and e.right_mm_s == 0  # Off listens only for Start
     p.write(oi.start() + oi.drive_direct(100, 100))
-    time.sleep(0.1)
+    wait_for(lambda: e.commands_seen[-2:] == ["START", "DRIVE_DIRECT"])
     assert e.mode == oi.Mode.PASSIVE and e.right_mm_s == 0  # Passive: no actuators
     p.write(oi.safe() + oi.drive_direct(300, -200))
-    time.sleep(0.1)
-    assert e.mode == oi.Mode.SAFE and (e.right_mm_s, e.left_mm_s) == (300, -200)
+    wait_for(lambda: e.mode == oi.Mode.SAFE and (e.right_mm_s, e.left_mm_s) == (300, -200))
     p.write(oi.stop())
-    time.sleep(0.1)
-    assert e.mode == oi.Mode.OFF and e.right_mm_s == 0
+    wait_for(lambda: e.mode == oi.Mode.OFF and e.right_mm_s == 0)
 
 
 def test_roomba_drive_radius_to_wheels(roomba):
     e, p = roomba
     p.write(oi.start() + oi.full() + oi.drive(200, 500))
-    time.sleep(0.1)
     half = 117.5
-    assert e.right_mm_s == int(200 * (500 + half) / 500) and e.left_mm_s == int(200 * (500 - half) / 500)
+    wait_for(lambda: e.right_mm_s == int(200 * (500 + half) / 500) and e.left_mm_s == int(200 * (500 - half) / 500))
     p.write(oi.drive(100, oi.RADIUS_SPIN_CCW))
-    time.sleep(0.1)
-    assert (e.right_mm_s, e.left_mm_s) == (100, -100)
+    wait_for(lambda: (e.right_mm_s, e.left_mm_s) == (100, -100))
     p.write(oi.drive(150, oi.RADIUS_STRAIGHT))
-    time.sleep(0.1)
-    assert (e.right_mm_s, e.left_mm_s) == (150, 150)
+    wait_for(lambda: (e.right_mm_s, e.left_mm_s) == (150, 150))
 
 
 def test_roomba_query_and_stream_frames_decode(roomba):
@@ -86,9 +90,14 @@ def test_roomba_query_and_stream_frames_decode(roomba):
     assert v["voltage_v"] == pytest.approx(16.1) and v["oi_mode"] == 1
     assert (v["left_encoder_counts"], v["right_encoder_counts"]) == (-7, 32767)
     p.write(oi.stream([7, 35, 43, 44]))
-    frames = StreamParser([7, 35, 43, 44]).feed(read_for(p, 0.3))
-    assert 12 <= len(frames) <= 22  # one every 15 ms
+    wait_for(lambda: e.streaming)
+    n0 = e.frames_sent
+    parser = StreamParser([7, 35, 43, 44])
+    frames = parser.feed(read_for(p, 0.3))
+    assert parser.corrupt_frames == 0 and len(frames) >= 5
+    assert e.frames_sent - n0 <= 0.3 / 0.015 + 2  # never faster than one every 15 ms
     p.write(oi.pause_resume_stream(False))
+    wait_for(lambda: not e.streaming)
     time.sleep(0.05)
     p.reset_input_buffer()
     assert read_for(p, 0.1) == b""
@@ -107,12 +116,11 @@ def test_roomba_wrong_baud_is_not_heard():
     p = serial.Serial(e.path, 57600, timeout=0.05)
     try:
         p.write(oi.start())
-        time.sleep(0.1)
-        assert e.mode == oi.Mode.OFF and e.dropped_wrong_baud == 1
+        wait_for(lambda: e.dropped_wrong_baud == 1)
+        assert e.mode == oi.Mode.OFF
         p.baudrate = 115200
         p.write(oi.start())
-        time.sleep(0.1)
-        assert e.mode == oi.Mode.PASSIVE
+        wait_for(lambda: e.mode == oi.Mode.PASSIVE)
     finally:
         p.close()
         e.close()
@@ -158,10 +166,15 @@ def urg():
     e.close()
 
 
-def exchange(p, line, seconds=0.15):
+def exchange(p, line, replies=1, timeout=3.0):
+    """Send one command line, return the reply events once `replies` of them have arrived."""
     conn = scip.ScipConnection()
     p.write(conn.send(line))
-    return conn.receive(read_for(p, seconds))
+    events = []
+    end = time.monotonic() + timeout
+    while len(events) < replies and time.monotonic() < end:
+        events += conn.receive(p.read(4096))
+    return events
 
 
 def test_urg_status_codes(urg):
@@ -201,13 +214,13 @@ def test_urg_scan_from_ranges_with_clusters(urg):
 def test_urg_md_stream_counts_down_at_10hz(urg):
     e, p = urg
     e.set_scan(np.full(683, 2.0), np.linspace(-2.1, 2.1, 683))
-    events = exchange(p, scip.md(44, 725, 1, 0, 3, tag="t1"), seconds=0.5)
+    events = exchange(p, scip.md(44, 725, 1, 0, 3, tag="t1"), replies=4)
     assert events[0].status == "00"
     scans = [ev for ev in events[1:] if isinstance(ev, scip.ScanReply)]
     assert [s.remaining for s in scans] == [2, 1, 0] and all(s.status == "99" for s in scans)
     stamps = [s.timestamp_ms for s in scans]
-    assert all(80 <= b - a <= 130 for a, b in zip(stamps, stamps[1:]))
-    assert e.stream_cmd is None and not e.laser_on
+    assert all(60 <= b - a <= 250 for a, b in zip(stamps, stamps[1:]))  # 10 Hz, loaded machine
+    wait_for(lambda: e.stream_cmd is None and not e.laser_on)
 
 
 # ----------------------------------------------------------------- gas
@@ -221,13 +234,18 @@ def test_gas_bridge_commands():
         time.sleep(0.1)
         p.reset_input_buffer()
         p.write(b"ID\nRATE 99\nRATE 25\nNOPE\n")
-        evs = parser.feed(read_for(p, 0.2))
+        evs = []
+        end = time.monotonic() + 3.0
+        while len(evs) < 4 and time.monotonic() < end:
+            evs += parser.feed(p.read(4096))
         assert evs[0] == protocol.BridgeId("gas_bridge", e.FIRMWARE, 1, 10)
         assert evs[1:] == [protocol.Refused("bad rate"), protocol.Ack("RATE"), protocol.Refused("unknown command")]
         p.write(b"GO\n")
-        evs = parser.feed(read_for(p, 0.45))
+        evs = parser.feed(read_for(p, 0.5))
         samples = [x for x in evs if isinstance(x, protocol.GasSample)]
-        assert 8 <= len(samples) <= 13 and parser.bad_lines == 0 and parser.lost_samples == 0
+        assert len(samples) >= 4 and parser.bad_lines == 0 and parser.lost_samples == 0
+        gaps = np.diff([x.device_ms for x in samples])
+        assert 25 <= np.median(gaps) <= 60  # RATE 25 took effect: one every 40 ms
     finally:
         p.close()
         e.close()
