@@ -78,12 +78,12 @@ def deep_merge(base: dict, over: dict) -> dict:
 
 
 def default_release_region(cfg: WorldConfig, n: int, d1: float) -> tuple[float, float, float, float]:
-    """A compact region downwind of the source: a square of side max(1, 0.4 sqrt(n)) m (room for
+    """A compact region downwind of the source: a square of side max(0.8, 0.4 sqrt(n)) m (room for
     n robots 0.3 m apart), centred cross-wind on the source, 40% of the arena downwind of it
     (wind along +x assumed). Compact matters: eqs 12-13 act only within D2, so robots released
     farther apart than that never feel each other."""
     sx, sy = cfg.plume.source_xy
-    side = max(1.0, 0.4 * math.sqrt(n))
+    side = max(0.8, 0.4 * math.sqrt(n))
     W, H = cfg.arena.width_m, cfg.arena.height_m
     cx = min(W - side / 2 - 0.3, sx + 0.4 * (W - sx))
     cy = min(max(sy, side / 2 + 0.3), H - side / 2 - 0.3)

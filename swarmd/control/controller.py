@@ -94,7 +94,8 @@ class Controller:
             # attraction reaches the whole neighbourhood (Gazi & Passino), not just D2
             f_cr = hyperball_force(p_ij, d1, dd, p.mu1, p.mu2, p.softening_factor, mask)
         else:
-            f_cr = lineup_force(p_ij, u, d1, d2, p.mu1, p.mu2, p.mu3, p.softening_factor, mask)
+            x_reach = dd if p.x_reach == "delta_d" else d2
+            f_cr = lineup_force(p_ij, u, d1, d2, p.mu1, p.mu2, p.mu3, p.softening_factor, mask, x_reach)
 
         ranges = np.asarray(obs.ranges, dtype=float).reshape(-1)
         angles = np.asarray(obs.range_angles, dtype=float).reshape(-1)

@@ -49,16 +49,19 @@ def lineup_pair_forces(
     mu3: float,
     softening: float = 0.1,
     mask: np.ndarray | None = None,
+    x_reach=None,
 ) -> np.ndarray:
     """Force of each neighbour j on robot i (eqs 11-13), world frame, shape (..., K, 2).
 
     `wind_dir` (..., 2) must be a unit vector (robot i's X axis, eq 10); `d1`, `d2` broadcast to
     the leading shape (...). `mask` (..., K) False drops a neighbour (e.g. beyond Delta_d).
+    `x_reach` (default D2, as printed) is where eq 13's X attraction ends.
     """
     p_ij = np.asarray(p_ij, dtype=float)
     u = np.asarray(wind_dir, dtype=float)
     d1 = np.asarray(d1, dtype=float)[..., None]
     d2 = np.asarray(d2, dtype=float)[..., None]
+    xr = d2 if x_reach is None else np.asarray(x_reach, dtype=float)[..., None]
     x, y = to_wind_frame(p_ij, u)  # X_ij, Y_ij
     w = inverse_square(x * x + y * y, d1, softening)
     ay = np.abs(y)
@@ -66,7 +69,7 @@ def lineup_pair_forces(
     gain = np.where(ay < d1, mu1, np.where(ay < d2, mu2, 0.0))
     fy = -gain * (ay - d1) * w * _side(y, x)
     # eq 13: attraction of X_ij while |X_ij| < D2.
-    fx = np.where(np.abs(x) < d2, -mu3 * x * w, 0.0)
+    fx = np.where(np.abs(x) < xr, -mu3 * x * w, 0.0)
     if mask is not None:
         keep = np.asarray(mask, dtype=bool)
         fx = np.where(keep, fx, 0.0)
@@ -74,9 +77,9 @@ def lineup_pair_forces(
     return from_wind_frame(fx, fy, u[..., None, :])
 
 
-def lineup_force(p_ij, wind_dir, d1, d2, mu1, mu2, mu3, softening=0.1, mask=None) -> np.ndarray:
+def lineup_force(p_ij, wind_dir, d1, d2, mu1, mu2, mu3, softening=0.1, mask=None, x_reach=None) -> np.ndarray:
     """Total cross-wind line-up force on robot i, eq 15: the sum over neighbours. Shape (..., 2)."""
-    return lineup_pair_forces(p_ij, wind_dir, d1, d2, mu1, mu2, mu3, softening, mask).sum(axis=-2)
+    return lineup_pair_forces(p_ij, wind_dir, d1, d2, mu1, mu2, mu3, softening, mask, x_reach).sum(axis=-2)
 
 
 def neighbour_mask(p_ij: np.ndarray, delta_d) -> np.ndarray:

@@ -63,6 +63,10 @@ class ControlParams(BaseModel):
     # Config key "d1_m"; attribute d1_fixed_m (the name d1_m is the method D1(U)). None: the law.
     d1_fixed_m: float | None = Field(default=None, gt=0, alias="d1_m")
     d2_factor: float = Field(default=1.5, gt=1, lt=2)
+    #: where eq 13's along-wind attraction ends: "d2" as printed, or "delta_d" (default): with
+    #: "d2" a robot more than D2 up- or downwind of every neighbour it holds its cross-wind gap
+    #: to is never pulled into the line (a stable staircase; see docs/control.md)
+    x_reach: Literal["d2", "delta_d"] = "delta_d"
     # Config key "delta_d_m"; attribute delta_d_min_m (delta_d_m is the method Delta_d(U)).
     delta_d_min_m: float = Field(default=1.0, gt=0, alias="delta_d_m")
     delta_d_factor: float = Field(default=2.5, gt=0)  # Delta_d grows as factor * D1 at low wind

@@ -34,4 +34,5 @@ def swarm_formation_forces(positions, wind, params: ControlParams, law: SpacingL
     mask = neighbour_mask(p_ij, dd) & ~np.eye(n, dtype=bool)
     if params.formation == "hyperball":
         return hyperball_force(p_ij, d1, dd, params.mu1, params.mu2, params.softening_factor, mask)
-    return lineup_force(p_ij, u, d1, d2, params.mu1, params.mu2, params.mu3, params.softening_factor, mask)
+    x_reach = dd if params.x_reach == "delta_d" else d2
+    return lineup_force(p_ij, u, d1, d2, params.mu1, params.mu2, params.mu3, params.softening_factor, mask, x_reach)

@@ -11,7 +11,7 @@ from sim.launcher import SimSwarm, TrialSetup
 from swarmd import keys
 from swarmd.zenoh_config import loopback_settings, to_zenoh_config
 
-REGION = (14.4, 15.6, 19.4, 20.6)  # compact release region downwind of the source (3, 20)
+REGION = (14.6, 15.4, 19.6, 20.4)  # compact release region downwind of the source (3, 20)
 
 
 def _gaps_ok(outcome, tol=0.10):
