@@ -74,7 +74,7 @@ def test_stale_stream_left_by_a_crashed_run_is_drained(emu):
     # A previous process started an endless MD and died without QT: scans pile up in the buffer.
     old = serial.Serial(emu.path, timeout=0.1)
     old.write(scip.md(44, 725, 1, 0, 0, tag="old"))
-    time.sleep(0.45)
+    wait_for(lambda: emu.scans_sent >= 3)
     old.close()
     assert emu.stream_cmd is not None
     u = UrgRanger(emu.path)
