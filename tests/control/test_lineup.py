@@ -68,6 +68,21 @@ def test_eq13_cuts_off_beyond_d2_while_eq12_still_acts():
     np.testing.assert_allclose(f, [0.0, -0.4 / 0.73], rtol=1e-12)
 
 
+def test_x_reach_extends_eq13_to_delta_d():
+    # Same neighbour (0.8, 0.3) with eq 13 reaching Delta_d = 1.25 m: Fx = -1 (-0.8) / 0.73.
+    p_ij = -np.array([[0.8, 0.3]])
+    f = lineup_force(p_ij, WIND_X, D1, D2, MU1, MU2, MU3, x_reach=1.25)
+    np.testing.assert_allclose(f, [0.8 / 0.73, -0.4 / 0.73], rtol=1e-12)
+    # the Controller passes Delta_d by default, D2 with x_reach="d2"
+    for x_reach, fx in (("delta_d", 0.8 / 0.73), ("d2", 0.0)):
+        ctrl = Controller(ControlParams(d1_m=D1, x_reach=x_reach), EQ9)  # Delta_d = 1.25 m
+        _c, diag = ctrl.step(_obs(0.0, 0.0), np.array([[0.8, 0.3]]), 0.1)
+        np.testing.assert_allclose(diag["f_cr"], [fx, -0.4 / 0.73], rtol=1e-12, atol=1e-15)
+    # ... and none once |X| = 1.3 m is beyond the reach
+    f = lineup_force(-np.array([[1.3, 0.3]]), WIND_X, D1, D2, MU1, MU2, MU3, x_reach=1.25)
+    assert f[0] == 0.0
+
+
 def test_three_robots_forces_sum_eq15():
     # i at the origin, j1 at (0.1, 0.3), j2 at (-0.2, -0.6).
     # j1 as above: (1, -4).

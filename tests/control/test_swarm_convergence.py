@@ -65,16 +65,27 @@ def test_fixed_d1_sets_the_spacing():
     assert ok, m
 
 
-def test_eq13_does_not_reach_beyond_d2():
-    # The printed law's blind spot: a robot more than D2 down-wind of the others but within D1
-    # of them cross-wind is held cross-wind (eq 12) and never pulled along the wind (eq 13 is zero
-    # for |X| > D2). Two robots already in line at D1; the third 0.8 m (2.2 D1 > D2) behind.
-    d1 = 0.37002309661340493
-    pos = np.array([[0.0, 0.0], [0.0, d1], [-0.8, 0.5 * d1]])
-    run = simulate(pos, np.array([math.pi / 2, math.pi / 2, math.pi / 2]), wind=(5.0, 0.0), seconds=60)
+STAIRCASE = np.array([[0.0, 0.0], [0.0, 0.37002309661340493], [-0.8, 0.5 * 0.37002309661340493]])
+
+
+def test_eq13_as_printed_does_not_reach_beyond_d2():
+    # The printed law's blind spot (x_reach="d2"): a robot more than D2 down-wind of the others
+    # but within D1 of them cross-wind is held cross-wind (eq 12) and never pulled along the wind
+    # (eq 13 is zero for |X| > D2). Two robots already in line at D1; the third 0.8 m (2.2 D1 > D2)
+    # behind.
+    params = ControlParams(x_reach="d2")
+    run = simulate(STAIRCASE, np.full(3, math.pi / 2), wind=(5.0, 0.0), params=params, seconds=60)
     m = run.metrics()
     assert m["along_wind_spread_m"] > 1.5 * run.d1_m, m  # still behind
     assert not is_line(run.positions, run.wind, run.d1_m)
+
+
+def test_eq13_reaching_delta_d_closes_the_staircase():
+    # The default x_reach="delta_d": the same start ends as one line.
+    assert ControlParams().x_reach == "delta_d"
+    run = simulate(STAIRCASE, np.full(3, math.pi / 2), wind=(5.0, 0.0), seconds=60)
+    m, ok = line_ok(run)
+    assert ok, m
 
 
 def test_hyperball_three_robots_make_a_triangle_not_a_line():
