@@ -14,10 +14,36 @@ from swarmd.zenoh_config import TlsSettings, ZenohSettings, free_tcp_port, to_ze
 from deploy_helpers import Inbox, certs_command, client_config, publish_until_matched, rewrite
 
 
-def certs(*args, check=True):
+def certs_subprocess(*args, check=True):
+    """`swarm certs ...` as a separate process (the real entry point)."""
     proc = subprocess.run(certs_command() + list(args), capture_output=True, text=True, timeout=60)
     if check:
         assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def certs(*args, check=True):
+    """The same dispatcher in this process (the `swarm` parser with only `certs` registered): the CLI's
+    arguments, exit codes and messages without paying an interpreter start per call."""
+    import contextlib
+    import io
+
+    from swarmd.cli import main as cli
+
+    out, err = io.StringIO(), io.StringIO()
+    saved = cli.COMMAND_MODULES
+    cli.COMMAND_MODULES = ("certs",)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                rc = cli.main(["certs", *args])
+            except SystemExit as exc:  # argparse errors
+                rc = exc.code
+    finally:
+        cli.COMMAND_MODULES = saved
+    proc = subprocess.CompletedProcess(["swarm", "certs", *args], rc, out.getvalue(), err.getvalue())
+    if check:
+        assert rc == 0, proc.stderr
     return proc
 
 
@@ -56,8 +82,8 @@ def test_certs_layout_modes_and_chain(pki):
 
 
 def test_certs_output_never_shows_key_material(tmp_path):
-    proc = certs("ca", "--dir", str(tmp_path))
-    proc2 = certs("issue", "robot07", "--dir", str(tmp_path))
+    proc = certs_subprocess("ca", "--dir", str(tmp_path))
+    proc2 = certs_subprocess("issue", "robot07", "--dir", str(tmp_path))
     key_body = (tmp_path / "robot07.key").read_text().splitlines()[1]
     assert key_body not in proc.stdout + proc2.stdout + proc.stderr + proc2.stderr
     assert "BEGIN" not in proc.stdout + proc2.stdout

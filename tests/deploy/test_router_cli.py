@@ -75,10 +75,17 @@ def test_port_already_in_use_is_a_clear_error(start_router):
         (["--config", "/nonexistent/router.json5"], "--config='/nonexistent/router.json5': no such file"),
     ],
 )
-def test_bad_arguments_name_the_field(args, field):
-    proc = subprocess.run(router_command() + args, capture_output=True, text=True, timeout=30)
-    assert proc.returncode == 2
-    assert field in proc.stderr
+def test_bad_arguments_name_the_field(args, field, capsys):
+    # in process: the `swarm` dispatcher with only `router` registered (an argument error never opens a session)
+    from swarmd.cli import main as cli
+
+    saved, cli.COMMAND_MODULES = cli.COMMAND_MODULES, ("router",)
+    try:
+        rc = cli.main(["router", *args])
+    finally:
+        cli.COMMAND_MODULES = saved
+    assert rc == 2
+    assert field in capsys.readouterr().err
 
 
 def test_broken_config_error_does_not_echo_its_contents(tmp_path):
