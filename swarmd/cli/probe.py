@@ -311,6 +311,14 @@ def _print_human(report: dict) -> None:
 
 
 def run_calibrate(args) -> int:
+    try:
+        return _calibrate(args)
+    except DriverFault as exc:  # device trouble: one clear line, exit 1 (the dispatcher knows SwarmdError only)
+        print(f"swarm gas-calibrate: error: {exc}", file=sys.stderr)
+        return 1
+
+
+def _calibrate(args) -> int:
     from tqdm import tqdm
 
     from drivers.gas import calibration as cal

@@ -139,3 +139,14 @@ def test_gas_calibrate_writes_r0(tmp_path, capsys):
     assert doc["schema"] == "swarmd.gas-calibration/1" and doc["samples"] >= 5
     assert ch["r0_ohm"] == pytest.approx(18e3, rel=0.01) and ch["settled"]
     assert "wrote" in capsys.readouterr().out
+
+
+def test_gas_calibrate_on_a_silent_port_fails_cleanly(capsys):
+    master, slave = os.openpty()
+    try:
+        rc = probe.main(["gas-calibrate", "--gas", os.ttyname(slave), "--channel", "a:tgs2620:10000",
+                         "--seconds", "0.2", "--out", "/nonexistent/cal.json"])
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert rc == 1 and "no reply to ID" in capsys.readouterr().err
