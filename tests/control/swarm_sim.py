@@ -102,10 +102,11 @@ def main() -> None:
     ap.add_argument("--wind", type=float, default=5.0, help="wind speed (m/s), along +x")
     ap.add_argument("--seconds", type=float, default=200.0)
     ap.add_argument("--formation", choices=("line", "hyperball"), default="line")
+    ap.add_argument("--x-reach", choices=("d2", "delta_d"), default="delta_d", help="where eq 13 ends")
     a = ap.parse_args()
     from tqdm import tqdm
 
-    params = ControlParams(formation=a.formation)
+    params = ControlParams(formation=a.formation, x_reach=a.x_reach)
     width = a.width if a.width is not None else a.depth
     times, fails = [], []
     for seed in tqdm(range(a.seeds), desc=f"{a.robots} robots"):
@@ -115,7 +116,7 @@ def main() -> None:
         else:
             times.append(run.time_to_line_s)
     d1 = params.d1_m(a.wind)
-    print(f"{a.formation}, {a.robots} robots, U={a.wind} m/s (D1={d1:.3f} m, D2={params.d2_factor * d1:.3f} m), "
+    print(f"{a.formation} (x_reach={a.x_reach}), {a.robots} robots, U={a.wind} m/s (D1={d1:.3f} m, D2={params.d2_factor * d1:.3f} m), "
           f"release {a.depth} x {width} m, {a.seconds:.0f} s: line in {len(times)}/{a.seeds} seeds")
     if times:
         print(f"  time to line (s): median {np.median(times):.1f}, max {max(times):.1f}")
