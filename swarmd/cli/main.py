@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "sim",
     "science",
     "trials",
+    "probe",
 )
 
 
