@@ -50,6 +50,56 @@ LINE_GAP = 0.3
 HYPERBALL_NN = 0.3
 
 
+class _Recorder:
+    """Per-tick bookkeeping of a trial: trajectory rows, formation metrics, establishment, detections."""
+
+    def __init__(self, setup: "TrialSetup", d1: float, wind_dir: np.ndarray, dt: float):
+        self.setup, self.d1, self.wind_dir = setup, d1, wind_dir
+        self.rows: list[tuple] = []
+        self.series: list[tuple[float, float]] = []
+        self.first_detection = None
+        self.t_est = None
+        self.held_since = None
+        self.success = False
+        self.every = max(1, int(round(0.5 / dt)))  # formation metrics twice a second
+
+    def record(self, tick: int, seen: dict, cmds: dict) -> None:
+        """`seen`: robot -> (t, pose, gas, detection) at `tick`; `cmds`: robot -> Command applied."""
+        setup = self.setup
+        if not seen:
+            return
+        t = float(next(iter(seen.values()))[0])
+        for r in sorted(seen):
+            _t, pose, gas, det = seen[r]
+            if setup.record_trajectory:
+                c = cmds.get(r)
+                self.rows.append((tick, _t, r, float(pose[0]), float(pose[1]), float(pose[2]),
+                                  c.v if c else 0.0, c.omega if c else 0.0, float(gas), int(det)))
+            if det and self.first_detection is None:
+                self.first_detection = {"t_s": float(_t), "robot": r}
+            if det and self.t_est is not None and t <= self.t_est + setup.time_limit_s:
+                self.success = True
+        if tick % self.every == 0:
+            pos = np.array([seen[r][1][:2] for r in sorted(seen)])
+            metrics = formation_error(pos, self.wind_dir, self.d1)
+            self.series.append((t, float(metrics["error"])))
+            if self.t_est is None:
+                if established(metrics, pos, setup.formation, self.d1):
+                    self.held_since = t if self.held_since is None else self.held_since
+                    if t - self.held_since >= ESTABLISH_HOLD_S:
+                        self.t_est = t
+                else:
+                    self.held_since = None
+
+    def finished(self, t: float) -> bool:
+        setup = self.setup
+        if setup.seconds is not None:
+            return t >= setup.seconds - 1e-9
+        if self.t_est is None:
+            return t >= setup.max_formation_s
+        return t >= self.t_est + setup.time_limit_s or (self.success and setup.stop_on_success)
+
+
 @dataclass
 class TrialSetup:
     seed: int = 0
@@ -288,53 +338,22 @@ class SimSwarm:
             raise ConfigError("control", params, bad[0]["detail"])
 
         wind_dir = np.array([math.cos(cfg.wind.direction_rad), math.sin(cfg.wind.direction_rad)])
-        rows: list[tuple] = []
-        series: list[tuple[float, float]] = []
-        first_detection = None
-        t_est = None
-        held_since = None
-        success = False
-        metrics = None
-        snapshot_ticks = []
-        every = max(1, int(round(0.5 / world.dt)))  # formation metrics twice a second
+        rec = _Recorder(setup, d1, wind_dir, world.dt)
         while True:
             obs = {}
             cmds = srv.tick(obs)
-            t = next(iter(obs.values())).t if obs else world.t
-            for r in sorted(obs):
-                o = obs[r]
-                if setup.record_trajectory:
-                    c = cmds.get(r)
-                    rows.append((o.tick, o.t, r, float(o.pose[0]), float(o.pose[1]), float(o.pose[2]),
-                                 c.v if c else 0.0, c.omega if c else 0.0, float(o.gas), int(o.detection)))
-                if o.detection and first_detection is None:
-                    first_detection = {"t_s": float(o.t), "robot": r}
-                if o.detection and t_est is not None and t <= t_est + setup.time_limit_s:
-                    success = True
-            if obs and (world.tick - 1) % every == 0:
-                pos = np.array([obs[r].pose[:2] for r in sorted(obs)])
-                metrics = formation_error(pos, wind_dir, d1)
-                series.append((float(t), float(metrics["error"])))
-                if t_est is None:
-                    if established(metrics, pos, setup.formation, d1):
-                        held_since = t if held_since is None else held_since
-                        if t - held_since >= ESTABLISH_HOLD_S:
-                            t_est = float(t)
-                    else:
-                        held_since = None
+            rec.record(world.tick - 1, {r: (o.t, o.pose, float(o.gas), bool(o.detection)) for r, o in obs.items()}, cmds)
             if progress is not None:
                 progress(world)  # after the step: world.t is the new time
-            if not world.robot_ids:
+            if not world.robot_ids or rec.finished(world.t):
                 break
-            if setup.seconds is not None:
-                if world.t >= setup.seconds - 1e-9:
-                    break
-                continue
-            if t_est is None and world.t >= setup.max_formation_s:
-                break
-            if t_est is not None and (world.t >= t_est + setup.time_limit_s or (success and setup.stop_on_success)):
-                break
+        return self._outcome(setup, rec, world, cfg, ids, region, d1, wall0, trial_id)
 
+    def _outcome(self, setup, rec, world, cfg, ids, region, d1, wall0, trial_id) -> dict:
+        srv = self.server
+        wind_speed = float(cfg.wind.speed_mps)
+        wind_dir = rec.wind_dir
+        rows, series, first_detection, t_est, success = rec.rows, rec.series, rec.first_detection, rec.t_est, rec.success
         poses = world.poses()
         final = np.array([poses[r][:2] for r in sorted(poses)]) if poses else np.zeros((0, 2))
         final_metrics = formation_error(final, wind_dir, d1) if len(final) else None

@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import queue
 import threading
 import time
@@ -35,6 +34,7 @@ from swarmd.control import Controller, ControlParams
 from swarmd.errors import ConfigError
 from swarmd.messages import DropCounter, pack, receive
 from swarmd.peers import PeerTable
+from swarmd.sdnotify import WatchdogFeeder, notify
 
 log = logging.getLogger("swarmd.agent")
 
@@ -72,6 +72,7 @@ class Agent:
         self._subs: list = []
         self._stalled = False
         self.crashed = False
+        self._watchdog_feeder = WatchdogFeeder()  # honours WATCHDOG_USEC / WATCHDOG_PID
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
@@ -102,6 +103,7 @@ class Agent:
         self.stopping.set()
         if self.driver is not None:
             self.driver.stop()
+        self._notify("STOPPING=1")
         try:
             self._publish_status(force=True)
             self.event("shutdown", "")
@@ -200,13 +202,7 @@ class Agent:
 
     @staticmethod
     def _notify(state: str) -> None:
-        if os.environ.get("NOTIFY_SOCKET"):
-            try:
-                from swarmd.sdnotify import notify
-
-                notify(state)
-            except Exception:
-                pass
+        notify(state)  # no-op without $NOTIFY_SOCKET; never raises
 
     # ------------------------------------------------------------------ control messages
     def _apply_control(self) -> None:
@@ -340,7 +336,7 @@ class Agent:
         if not d.lockstep or obs.tick % max(1, int(self.settings.rate_hz)) == 0:
             self._publish_status()
         if self.settings.watchdog and not d.lockstep:
-            self._notify("WATCHDOG=1")
+            self._watchdog_feeder.tick()  # only after a full, healthy iteration
         return obs
 
     def run(self) -> None:

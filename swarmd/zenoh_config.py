@@ -83,10 +83,17 @@ def to_zenoh_config(settings: ZenohSettings):
         try:
             cfg = zenoh.Config.from_file(settings.config_file)
         except Exception as exc:  # zenoh raises ZError with the parser's message
-            raise ConfigError("zenoh.config_file", settings.config_file, f"not a valid Zenoh config: {exc}") from None
+            from swarmd.cli.router import parser_message  # the parser's excerpt could hold a password
+
+            raise ConfigError("zenoh.config_file", settings.config_file,
+                              f"not a valid Zenoh config: {parser_message(exc)}") from None
     else:
         cfg = zenoh.Config()
-    cfg.insert_json5("mode", _json(settings.mode))
+    # Over a config file, only the fields the user set explicitly win (a default must not
+    # silently turn a file's client into a peer or undo its lease).
+    explicit = settings.model_fields_set if settings.config_file else set(ZenohSettings.model_fields)
+    if "mode" in explicit:
+        cfg.insert_json5("mode", _json(settings.mode))
     if settings.connect:
         cfg.insert_json5("connect/endpoints", _json(settings.connect))
     if settings.listen:
@@ -96,10 +103,12 @@ def to_zenoh_config(settings: ZenohSettings):
         cfg.insert_json5("scouting/multicast/interface", _json(settings.multicast_interface))
     elif not settings.config_file:
         cfg.insert_json5("scouting/multicast/enabled", "false")
-    if not settings.gossip:
+    if not settings.gossip and "gossip" in explicit:
         cfg.insert_json5("scouting/gossip/enabled", "false")
-    cfg.insert_json5("transport/link/tx/lease", str(settings.lease_ms))
-    cfg.insert_json5("transport/link/tx/keep_alive", str(settings.keep_alive))
+    if "lease_ms" in explicit:
+        cfg.insert_json5("transport/link/tx/lease", str(settings.lease_ms))
+    if "keep_alive" in explicit:
+        cfg.insert_json5("transport/link/tx/keep_alive", str(settings.keep_alive))
     if settings.user:
         if not settings.password_file:
             raise ConfigError("zenoh.password_file", None, "required when zenoh.user is set")

@@ -19,6 +19,8 @@ COMMAND_MODULES = (
     "science",
     "trials",
     "probe",
+    "router",
+    "certs",
 )
 
 

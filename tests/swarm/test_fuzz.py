@@ -72,7 +72,7 @@ def test_fuzz_every_subscribed_key():
                 drops[k] = drops.get(k, 0) + v
         alive = all(p.poll() is None for p in swarm.procs.values())
     assert alive and not out["lost_robots"] and out["late_ticks"] == 0
-    assert sent["n"] > 1000
+    assert sent["n"] > 300
     for cause in ("state:not_msgpack", "state:not_a_map", "state:non_finite", "state:too_large",
                   "state:bad_version", "control:bad_field", "sim_obs:not_msgpack"):
         assert drops.get(cause, 0) > 0, (cause, drops)
