@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.config import WorldConfig
+from sim.emulators import toml_text
 from sim.server import SimServer
 from sim.world import World
 from swarmd.bus import open_session
@@ -153,28 +154,6 @@ def established(metrics: dict, positions: np.ndarray, formation: str, d1: float)
     return bool(metrics["along_wind_spread_m"] <= LINE_SPREAD * d1 and metrics["gap_max_rel_error"] <= LINE_GAP)
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def write_toml(path: Path, data: dict) -> None:
-    """A small TOML writer for generated agent configs (scalars, lists and one level of tables)."""
-    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for k, v in data.items():
-        if isinstance(v, dict):
-            lines.append(f"\n[{k}]")
-            lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items() if vv is not None and not isinstance(vv, dict)]
-    path.write_text("\n".join(lines) + "\n")
-
-
 def _die_with_parent() -> None:
     """In the agent child: get SIGTERM when the launcher dies, even by SIGKILL (Linux prctl)."""
     try:
@@ -191,7 +170,12 @@ class SimSwarm:
     def __init__(self, n_robots: int, world: WorldConfig | dict | None = None, *, law: str = "eq9",
                  seed: int = 0, swarm_id: str | None = None, endpoint: str | None = None,
                  control: dict | None = None, workdir: str | Path | None = None, quiet: bool = True,
-                 start_timeout_s: float = 120.0, agent_log_level: str = "WARNING"):
+                 start_timeout_s: float = 120.0, agent_log_level: str = "WARNING", devices: str = "sim"):
+        if devices not in ("sim", "emulated"):
+            raise ConfigError("--devices", devices, "must be 'sim' or 'emulated'")
+        self.devices = devices
+        self.emulated: dict = {}  # robot id -> sim.emulators.EmulatedRobot (devices == "emulated")
+        self._emu_world: World | None = None
         if not isinstance(n_robots, int) or isinstance(n_robots, bool) or not 1 <= n_robots <= 200:
             raise ConfigError("--robots", n_robots, "must be an integer from 1 to 200")
         base = world.model_dump() if isinstance(world, WorldConfig) else dict(world or {})
@@ -235,6 +219,8 @@ class SimSwarm:
         self.server = SimServer(self.session, self.swarm_id)
         agents_dir = self.workdir / "agents"
         agents_dir.mkdir(parents=True, exist_ok=True)
+        if self.devices == "emulated":
+            self._make_emulated_devices()
         for rid in self.robot_ids:
             self.procs[rid] = self._spawn(rid, agents_dir)
         missing = self.server.wait_for_robots(self.robot_ids, self.start_timeout_s, self._agents_running)
@@ -244,20 +230,40 @@ class SimSwarm:
             raise SwarmdError(f"agents {', '.join(sorted(missing))} did not come up within "
                               f"{self.start_timeout_s:.0f} s: {logs}")
 
+    def _make_emulated_devices(self) -> None:
+        """One world in real time behind pty devices; each agent gets a hardware [driver] table."""
+        from sim.emulators import EmulatedRobot
+
+        cfg = self.world_config()
+        world = World(cfg, self.seed)
+        d1 = float(self.law.d1(max(float(cfg.wind.speed_mps), 1e-3)))
+        world.random_release(self.robot_ids, default_release_region(cfg, self.n_robots, d1), 0.3)
+        self._emu_world = world
+        self.emulated = {rid: EmulatedRobot(world, rid) for rid in self.robot_ids}
+
     def _agent_config(self, rid: str) -> dict:
+        driver = {"kind": "sim"}
+        control = dict(self.control)
+        if self.devices == "emulated":
+            from sim.emulators import driver_config
+
+            driver = driver_config(self.emulated[rid])
+            rc = self._emu_world.cfg.robot
+            control = {"robot_radius_m": rc.radius_m, "v_max_mps": rc.v_max_mps, "omega_max_rps": rc.omega_max_rps,
+                       **control}
         return {
             "robot_id": rid,
             "swarm_id": self.swarm_id,
-            "driver": {"kind": "sim"},
+            "driver": driver,
             "law": {"name": self.law_name},
-            "control": self.control,
+            "control": control,
             "zenoh": {"mode": "client", "connect": [self.endpoint], "gossip": False},
             "agent": {"autostart": True, "watchdog": False},
         }
 
     def _spawn(self, rid: str, agents_dir: Path) -> subprocess.Popen:
         cfg_path = agents_dir / f"{rid}.toml"
-        write_toml(cfg_path, self._agent_config(rid))
+        cfg_path.write_text(toml_text(self._agent_config(rid)))
         logf = open(agents_dir / f"{rid}.log", "ab")
         return subprocess.Popen(
             [sys.executable, "-m", "swarmd.agent_main", "--config", str(cfg_path), "--log-level", self.agent_log_level],
@@ -290,6 +296,9 @@ class SimSwarm:
                 p.kill()
                 p.wait()
         self.procs = {}
+        for em in self.emulated.values():
+            em.close()
+        self.emulated = {}
         if self.server is not None:
             self.server.close()
             self.server = None
@@ -310,6 +319,8 @@ class SimSwarm:
         `progress(world)`, if given, is called after every tick (progress bars, snapshots)."""
         if setup.formation not in ("line", "hyperball"):
             raise ConfigError("formation", setup.formation, "must be 'line' or 'hyperball'")
+        if self.devices == "emulated":
+            return self._run_emulated(setup, progress)
         wall0 = time.monotonic()
         cfg = self.world_config(setup.world)
         world = World(cfg, setup.seed)
@@ -349,6 +360,46 @@ class SimSwarm:
                 break
         return self._outcome(setup, rec, world, cfg, ids, region, d1, wall0, trial_id)
 
+    def _run_emulated(self, setup: TrialSetup, progress=None) -> dict:
+        """Real time: the world steps on the wall clock behind the emulated devices; the agents'
+        hardware drivers read them at their own pace. Needs a fixed duration (setup.seconds)."""
+        from sim.emulators.realtime import RealtimeLoop
+
+        if setup.seconds is None or self._trials:
+            raise ConfigError("--devices", "emulated", "runs one fixed-duration run (give --seconds)")
+        if setup.formation != "line" or setup.d1_m is not None or setup.upwind or setup.world:
+            self.server.control("params", {"formation": setup.formation, "d1_m": setup.d1_m,
+                                           "upwind": bool(setup.upwind)})
+        wall0 = time.monotonic()
+        self._trials += 1
+        world = self._emu_world
+        cfg = world.cfg
+        d1 = float(setup.d1_m) if setup.d1_m is not None else float(self.law.d1(max(float(cfg.wind.speed_mps), 1e-3)))
+        wind_dir = np.array([math.cos(cfg.wind.direction_rad), math.sin(cfg.wind.direction_rad)])
+        rec = _Recorder(setup, d1, wind_dir, world.dt)
+        self.server.set_world(world)
+        ems = self.emulated
+
+        def on_step(w):
+            poses, det = w.poses(), w.detections()
+            gas = {r: float(w.gas.reading[i]) for i, r in enumerate(w.robot_ids)}
+            rec.record(w.tick - 1, {r: (w.t, poses[r], gas[r], det[r]) for r in w.robot_ids},
+                       {r: ems[r].command() for r in w.robot_ids})
+            if progress is not None:
+                progress(w)
+
+        loop = RealtimeLoop(world, ems, self.session, self.swarm_id, on_step=on_step).start()
+        try:
+            while not rec.finished(world.t):
+                if not self._agents_running():
+                    raise SwarmdError("every agent process exited; see the logs in " + str(self.workdir / "agents"))
+                time.sleep(0.05)
+        finally:
+            loop.stop()
+        out = self._outcome(setup, rec, world, cfg, sorted(world.robot_ids), None, d1, wall0, f"{self.swarm_id}-1")
+        out["late_ticks"] = loop.overruns
+        return out
+
     def _outcome(self, setup, rec, world, cfg, ids, region, d1, wall0, trial_id) -> dict:
         srv = self.server
         wind_speed = float(cfg.wind.speed_mps)
@@ -367,7 +418,7 @@ class SimSwarm:
             "formation": setup.formation,
             "d1_m": d1,
             "wind": {"speed_mps": wind_speed, "direction_rad": float(cfg.wind.direction_rad)},
-            "release_region": list(region),
+            "release_region": list(region) if region is not None else None,
             "established": t_est is not None,
             "time_to_formation_s": t_est,
             "first_detection": first_detection,

@@ -59,8 +59,9 @@ def add_sim_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--upwind", action="store_true", help="sweep up-wind once the line holds (eq 17, Fig 17)")
     p.add_argument("--map", default=None, help="ROS map_server YAML for the arena (occupancy grid)")
     p.add_argument("--world", default=None, help="world config file (TOML/JSON, docs/world.md); flags override it")
-    p.add_argument("--devices", choices=["sim"], default="sim",
-                   help="sim: the lockstep sim driver")
+    p.add_argument("--devices", choices=["sim", "emulated"], default="sim",
+                   help="sim: the lockstep sim driver (default); emulated: real-time world behind emulated "
+                        "Roomba/URG/gas devices on pseudo-terminals, driven through the real hardware drivers")
     p.add_argument("--no-gif", action="store_true", help="skip the animation")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -114,7 +115,7 @@ def run_sim(args) -> dict:
 
     t0 = time.monotonic()
     swarm = SimSwarm(args.robots, world, law=args.law, seed=args.seed, endpoint=args.endpoint,
-                     workdir=out, quiet=args.quiet)
+                     workdir=out, quiet=args.quiet, devices=args.devices)
     print(f"swarm sim: serving Zenoh on {swarm.endpoint} (swarm id '{swarm.swarm_id}'); "
           f"starting {args.robots} swarmd agents...", flush=True)
     frames: list[dict] = []
