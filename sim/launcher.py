@@ -23,6 +23,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -174,6 +175,7 @@ class SimSwarm:
         if devices not in ("sim", "emulated"):
             raise ConfigError("--devices", devices, "must be 'sim' or 'emulated'")
         self.devices = devices
+        self._closing = threading.Event()  # set by close(): a real-time run in another thread ends
         self.emulated: dict = {}  # robot id -> sim.emulators.EmulatedRobot (devices == "emulated")
         self._emu_world: World | None = None
         if not isinstance(n_robots, int) or isinstance(n_robots, bool) or not 1 <= n_robots <= 200:
@@ -285,6 +287,7 @@ class SimSwarm:
         self.procs[rid].send_signal(sig)
 
     def close(self) -> None:
+        self._closing.set()
         for p in self.procs.values():
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
@@ -390,8 +393,8 @@ class SimSwarm:
 
         loop = RealtimeLoop(world, ems, self.session, self.swarm_id, on_step=on_step).start()
         try:
-            while not rec.finished(world.t):
-                if not self._agents_running():
+            while not rec.finished(world.t) and not self._closing.is_set():
+                if not self._agents_running() and not self._closing.is_set():
                     raise SwarmdError("every agent process exited; see the logs in " + str(self.workdir / "agents"))
                 time.sleep(0.05)
         finally:
