@@ -12,6 +12,7 @@ BENCH_MODULES = [
     "bench.world_speed",
     "bench.lockstep",
     "bench.campaign_time",
+    "bench.load_30",
 ]
 
 
