@@ -88,8 +88,35 @@ def world_from_args(args) -> dict:
     if args.stability:
         plume["stability"] = args.stability
     if args.map:
-        world.setdefault("arena", {})["map"] = args.map
+        _fit_arena_to_map(world, args.map)
     return world
+
+
+def _fit_arena_to_map(world: dict, map_path: str) -> None:
+    """Size the arena to the map and, unless a world file placed it, put the source upwind on a
+    free cell of the centre line."""
+    from sim.arena import load_map, resolve_map_path
+
+    try:
+        grid = load_map(resolve_map_path(map_path))
+    except OSError as exc:
+        raise ConfigError("--map", map_path, f"cannot read ({exc.strerror or exc})") from None
+    rows, cols = grid.occupied.shape
+    w = grid.origin[0] + cols * grid.resolution
+    h = grid.origin[1] + rows * grid.resolution
+    arena = world.setdefault("arena", {})
+    arena["map"] = map_path
+    arena.setdefault("width_m", w)
+    arena.setdefault("height_m", h)
+    plume = world.setdefault("plume", {})
+    if "source_xy" not in plume:
+        x = 0.15 * w
+        for dy in np.linspace(0, 0.4 * h, 41):
+            for y in (0.5 * h + dy, 0.5 * h - dy):
+                if not grid.occupied_at(np.array([[x, y]]))[0]:
+                    plume["source_xy"] = [x, y]
+                    return
+        raise ConfigError("--map", map_path, "no free cell for the source on the upwind side; give plume.source_xy in --world")
 
 
 def run_sim(args) -> dict:

@@ -67,3 +67,10 @@ def test_bad_flags_name_the_flag(argv, needle, capsys, tmp_path):
     assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0], err
+
+
+def test_map_sizes_the_arena_and_places_the_source(tmp_path):
+    r = _run(tmp_path / "m", "--map", "sim/maps/lab.yaml", "--robots", "2", "--wind", "1")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "m" / "summary.json").read_text())
+    assert all(0 < x < 8 and 0 < y < 6 for x, y, _ in s["final_poses"])  # inside the 8 x 6 m map
