@@ -11,6 +11,7 @@ import argparse
 import importlib
 import sys
 
+from drivers.base import DriverFault
 from swarmd.errors import ConfigError, SwarmdError
 
 # Subcommand modules under swarmd.cli, in the order they appear in --help.
@@ -47,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except SwarmdError as exc:
+    except (SwarmdError, DriverFault) as exc:
         print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -371,19 +371,9 @@ def _calibrate(args) -> int:
 
 def main(argv=None) -> int:
     """Standalone entry (python -m swarmd.cli.probe probe ...), same behaviour as `swarm probe`."""
-    parser = argparse.ArgumentParser(prog="swarm")
-    sub = parser.add_subparsers(dest="command", required=True)
-    register(sub)
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except ConfigError as exc:
-        print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except DriverFault as exc:
-        print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
-        return 1
+    from swarmd.cli.main import main as swarm_main
 
+    return swarm_main(sys.argv[1:] if argv is None else argv)
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -11,50 +11,25 @@ from pathlib import Path
 
 import numpy as np
 
+from swarmd.cli.args import int_at_least, positive_float
 from swarmd.errors import ConfigError
 
 DEMO_ARGS = ["--robots", "10", "--wind", "5", "--plume", "filament", "--seconds", "120", "--seed", "1"]
 
 
-def _positive(name):
-    def parse(text):
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name}={text!r}: not a number") from None
-        if not (math.isfinite(v) and v > 0):
-            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be a number > 0")
-        return v
-
-    return parse
-
-
-def _nonneg_int(name):
-    def parse(text):
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name}={text!r}: not an integer") from None
-        if v < 0:
-            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be >= 0")
-        return v
-
-    return parse
-
-
 def add_sim_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--robots", type=_nonneg_int("--robots"), default=10, help="number of agents (default 10)")
-    p.add_argument("--wind", type=_positive("--wind"), default=5.0, help="wind speed, m/s (default 5)")
+    p.add_argument("--robots", type=int_at_least("--robots", 0), default=10, help="number of agents (default 10)")
+    p.add_argument("--wind", type=positive_float("--wind"), default=5.0, help="wind speed, m/s (default 5)")
     p.add_argument("--wind-dir", type=float, default=0.0, help="direction the air moves to, rad CCW from +x (default 0)")
     p.add_argument("--meander", type=float, default=0.0, help="wind direction meander std, rad (default 0)")
     p.add_argument("--plume", default="gaussian", help="gaussian | filament | file:PATH (default gaussian)")
     p.add_argument("--stability", default=None, help="Briggs class A-B|C|D|E-F (default E-F)")
-    p.add_argument("--seconds", type=_positive("--seconds"), default=120.0, help="sim time to run, s (default 120)")
-    p.add_argument("--seed", type=_nonneg_int("--seed"), default=1, help="seed of every random stream (default 1)")
+    p.add_argument("--seconds", type=positive_float("--seconds"), default=120.0, help="sim time to run, s (default 120)")
+    p.add_argument("--seed", type=int_at_least("--seed", 0), default=1, help="seed of every random stream (default 1)")
     p.add_argument("--out", default="runs/sim", help="output directory (default runs/sim)")
     p.add_argument("--endpoint", default=None, help="Zenoh endpoint to serve, e.g. tcp/127.0.0.1:7447 (default: a free port)")
     p.add_argument("--formation", choices=["line", "hyperball"], default="line")
-    p.add_argument("--d1", type=_positive("--d1"), default=None, help="fixed spacing D1, m (default: the law)")
+    p.add_argument("--d1", type=positive_float("--d1"), default=None, help="fixed spacing D1, m (default: the law)")
     p.add_argument("--law", default="eq9", help="spacing law: eq9 | eq8 | PATH.json (default eq9)")
     p.add_argument("--upwind", action="store_true", help="sweep up-wind once the line holds (eq 17, Fig 17)")
     p.add_argument("--map", default=None, help="ROS map_server YAML for the arena (occupancy grid)")

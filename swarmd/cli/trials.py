@@ -2,26 +2,12 @@
 
 from __future__ import annotations
 
-import argparse
 import csv
-import json
 import sys
 from pathlib import Path
 
+from swarmd.cli.args import int_at_least
 from swarmd.errors import ConfigError
-
-
-def _positive_int(name: str):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be an integer >= 1") from None
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"{name}={text!r}: must be an integer >= 1")
-        return v
-
-    return parse
 
 
 def register(subparsers) -> None:
@@ -32,43 +18,43 @@ def register(subparsers) -> None:
     run = sub.add_parser("run", help="plan a campaign from a TOML spec and run every trial")
     run.add_argument("spec", help="campaign spec (TOML), e.g. experiments/paper-4.1.4.toml")
     run.add_argument("--db", required=True, help="results SQLite file (created if missing)")
-    run.add_argument("--repeats", type=_positive_int("--repeats"), help="override the spec's repetitions")
-    run.add_argument("--limit", type=_positive_int("--limit"), help="run at most this many trials, then stop")
+    run.add_argument("--repeats", type=int_at_least("--repeats", 1), help="override the spec's repetitions")
+    run.add_argument("--limit", type=int_at_least("--limit", 1), help="run at most this many trials, then stop")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--verbose", action="store_true", help="show the simulator's and agents' output")
     run.set_defaults(func=cmd_run)
 
     res = sub.add_parser("resume", help="finish an interrupted campaign (every trial not done, once)")
     res.add_argument("--db", required=True)
-    res.add_argument("--campaign", type=_positive_int("--campaign"), help="campaign id (default: the unfinished one)")
-    res.add_argument("--limit", type=_positive_int("--limit"))
+    res.add_argument("--campaign", type=int_at_least("--campaign", 1), help="campaign id (default: the unfinished one)")
+    res.add_argument("--limit", type=int_at_least("--limit", 1))
     res.add_argument("--no-progress", action="store_true")
     res.add_argument("--verbose", action="store_true")
     res.set_defaults(func=cmd_resume)
 
     check = sub.add_parser("check", help="validate a spec and print its plan without running anything")
     check.add_argument("spec")
-    check.add_argument("--repeats", type=_positive_int("--repeats"))
+    check.add_argument("--repeats", type=int_at_least("--repeats", 1))
     check.set_defaults(func=cmd_check)
 
     show = sub.add_parser("show", help="print the campaigns, or a campaign's success table or trials")
     show.add_argument("--db", required=True)
-    show.add_argument("--campaign", type=_positive_int("--campaign"))
+    show.add_argument("--campaign", type=int_at_least("--campaign", 1))
     show.add_argument("--trials", action="store_true", help="one line per trial instead of per configuration")
     show.add_argument("--list", action="store_true", help="list the campaigns in the database")
     show.set_defaults(func=cmd_show)
 
     exp = sub.add_parser("export", help="write a campaign's trials (or one trajectory) as CSV")
     exp.add_argument("--db", required=True)
-    exp.add_argument("--campaign", type=_positive_int("--campaign"))
+    exp.add_argument("--campaign", type=int_at_least("--campaign", 1))
     exp.add_argument("--csv", nargs="?", const="-", default="-", metavar="FILE", help="output file (default stdout)")
-    exp.add_argument("--trajectory", type=_positive_int("--trajectory"), metavar="TRIAL_ID",
+    exp.add_argument("--trajectory", type=int_at_least("--trajectory", 1), metavar="TRIAL_ID",
                      help="export this trial's trajectory instead")
     exp.set_defaults(func=cmd_export)
 
     rep = sub.add_parser("report", help="success rates with 95%% Wilson intervals, tables and plots")
     rep.add_argument("--db", required=True)
-    rep.add_argument("--campaign", type=_positive_int("--campaign"))
+    rep.add_argument("--campaign", type=int_at_least("--campaign", 1))
     rep.add_argument("--out", help="directory for table.{json,csv,md} and the PNG plots")
     rep.add_argument("--json", action="store_true", help="print the table as JSON on stdout")
     rep.set_defaults(func=cmd_report)
@@ -245,26 +231,10 @@ def cmd_report(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m swarmd.cli.trials ACTION ...` = `swarm trials ACTION ...` (same errors, same exits)."""
-    from swarmd.cli.main import _Parser
-    from swarmd.errors import SwarmdError
+    """Standalone entry (`python -m swarmd.cli.trials ACTION ...`), the same as `swarm trials`."""
+    from swarmd.cli.main import main as swarm_main
 
-    parser = _Parser(prog="swarm")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    register(sub)
-    args = parser.parse_args(["trials", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return int(args.func(args) or 0)
-    except ConfigError as exc:
-        print(f"swarm trials: error: {exc}", file=sys.stderr)
-        return 2
-    except SwarmdError as exc:
-        print(f"swarm trials: error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("swarm trials: interrupted", file=sys.stderr)
-        return 130
-
+    return swarm_main(["trials", *(sys.argv[1:] if argv is None else argv)])
 
 if __name__ == "__main__":
     sys.exit(main())

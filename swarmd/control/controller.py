@@ -16,7 +16,6 @@ import math
 import numpy as np
 
 from drivers.base import Command, Observation
-from swarmd.control.frames import unit_wind
 from swarmd.control.goal import upwind_force
 from swarmd.control.hyperball import hyperball_force
 from swarmd.control.lineup import lineup_force, neighbour_mask

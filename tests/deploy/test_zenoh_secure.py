@@ -8,7 +8,6 @@ sample that had got through would already be in the inbox.
 
 from __future__ import annotations
 
-import json
 
 import msgpack
 import pytest

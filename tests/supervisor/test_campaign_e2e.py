@@ -11,7 +11,6 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
 
 from swarmd.supervisor.records import CampaignStore
 

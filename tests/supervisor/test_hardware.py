@@ -4,7 +4,6 @@ that speaks the wire contract (liveliness token, states, events, control) the ag
 import threading
 import time
 
-import zenoh
 
 from swarmd import keys
 from swarmd.bus import open_session
