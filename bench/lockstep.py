@@ -20,7 +20,7 @@ from pathlib import Path
 
 ECHO = textwrap.dedent(
     """
-    import sys, zenoh, threading
+    import os, sys, zenoh
     cfg = zenoh.Config()
     cfg.insert_json5("mode", '"client"')
     cfg.insert_json5("connect/endpoints", '["%s"]')
@@ -30,6 +30,8 @@ ECHO = textwrap.dedent(
     sub = s.declare_subscriber("bench/ping", lambda smp: pub.put(smp.payload.to_bytes()))
     tok = s.liveliness().declare_token("bench/echo")
     sys.stdin.read()
+    s.close()
+    os._exit(0)
     """
 )
 
@@ -66,7 +68,10 @@ def zenoh_rtt(pings: int) -> dict:
                 "n": len(rtts)}
     finally:
         proc.stdin.close()
-        proc.wait(10)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
         sub.undeclare()
         live.undeclare()
         s.close()
