@@ -92,14 +92,23 @@ class RobotLan:
         _ip("-n", self.bridge_ns, "link", "set", f"vb{i}", "up")
 
     def close(self) -> None:
+        """Delete the namespaces (their veth ends go with them) and any veth end a failed
+        setup left in the root namespace."""
         for ns in [*self.hosts, self.bridge_ns]:
             _ip("netns", "del", ns, check=False)
         self.hosts = []
+        for link in self._root_links():
+            _ip("link", "del", link, check=False)
+
+    def _root_links(self) -> list[str]:
+        out = _ip("-o", "link", "show", check=False).stdout.splitlines()
+        names = [line.split(":")[1].strip().split("@")[0] for line in out if line.count(":") >= 2]
+        return [n for n in names if n.startswith(self.tag)]
 
     def leftovers(self) -> list[str]:
-        """Namespaces of this LAN still present (for the cleanup assertion)."""
+        """Namespaces and root-namespace links of this LAN still present (cleanup assertion)."""
         listed = _ip("netns", "list", check=False).stdout.split()
-        return [name for name in listed if name.startswith(self.tag)]
+        return [name for name in listed if name.startswith(self.tag)] + self._root_links()
 
 
 def zenoh_config_copy(out_dir: Path, name: str, replacements: dict[str, str]) -> Path:
@@ -114,13 +123,17 @@ def zenoh_config_copy(out_dir: Path, name: str, replacements: dict[str, str]) ->
     return out
 
 
+try:  # resolved once here: the forked child should only make the call
+    _prctl = ctypes.CDLL("libc.so.6", use_errno=True).prctl
+except OSError:
+    _prctl = None
+
+
 def _die_with_parent() -> None:
     """In the child: SIGKILL when the test process dies, so no agent outlives a crashed test.
     (`ip netns exec` execs the command in place, so the setting reaches the agent.)"""
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
+    if _prctl is not None:
+        _prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 
 
 @dataclass
@@ -220,3 +233,24 @@ class AgentProcess:
                 self.proc.kill()
                 self.proc.wait()
         self._pump.join(5)
+
+
+def tcp_links(lan: RobotLan, agents: dict[str, AgentProcess], listen: dict[str, str]) -> set[tuple[str, str]]:
+    """Pairs of robots whose agents hold a direct, established TCP link, read from the kernel
+    (`ss -tnp` in each host namespace): a socket of A's process whose far end is B's listening
+    endpoint ("addr:port" in `listen`). Peers that only reach each other brokered through a third
+    one have no such link; cutting that third one off separates them."""
+    owner = {a.proc.pid: rid for rid, a in agents.items() if a.alive()}
+    by_endpoint = {ep: rid for rid, ep in listen.items()}
+    pairs: set[tuple[str, str]] = set()
+    for ns in lan.hosts:
+        out = subprocess.run(["ip", "netns", "exec", ns, "ss", "-tnpH", "state", "established"],
+                             capture_output=True, text=True).stdout
+        for line in out.splitlines():
+            fields = line.split()
+            remote = fields[3] if len(fields) > 3 else ""
+            for pid in re.findall(r"pid=(\d+)", line):
+                me, other = owner.get(int(pid)), by_endpoint.get(remote)
+                if me and other and me != other:
+                    pairs.add(tuple(sorted((me, other))))
+    return pairs

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -28,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent_hosts import REPO, AgentProcess, RobotLan, namespaces_unavailable, zenoh_config_copy
+from agent_hosts import REPO, AgentProcess, RobotLan, namespaces_unavailable, tcp_links, zenoh_config_copy
 from sim.emulators import EmulatedRobot, driver_config, toml_text
 from sim.emulators.realtime import RealtimeLoop
 from sim.world import World
@@ -201,7 +202,7 @@ def test_router_topology_agents(lan, tmp_path):
               f"after the last agent was launched, {from_up:+.2f} s after it was up")
 
         t_line, m = swarm.wait_line(list(RELEASE), timeout=60)
-        print(f"measure[router]: line of 4 formed in {t_line:.1f} s (error {start['error']:.2f} -> {m['error']:.2f}, "
+        print(f"measure[router]: line of 4 formed {t_line:.1f} s after the full mesh (error {start['error']:.2f} -> {m['error']:.2f}, "
               f"gaps {m['gap_min_m']:.2f}..{m['gap_max_m']:.2f} m, D1 {D1:.3f} m)")
 
         # ---- cut the far host: its robots leave the near robots' tables within the lease
@@ -264,9 +265,9 @@ def test_router_topology_agents(lan, tmp_path):
         t_up = reborn.wait_up()
         rejoined = max(swarm.agents[p].wait("peer_joined", victim, after=t_restart, timeout=30).t for p in peers)
         sees = max(reborn.wait("peer_joined", p, timeout=30).t for p in peers)
-        print(f"measure[router]: restarted {victim} up {t_up - t_restart:.2f} s after launch, seen by all peers "
-              f"{rejoined - t_up:.2f} s after it was up, saw them all {sees - t_up:.2f} s after; its base drifted "
-              f"{drift:.3f} m while no agent drove it")
+        print(f"measure[router]: restarted {victim}: up {t_up - t_restart:.2f} s after launch (interpreter start "
+              f"and device handshakes), seen by all peers {rejoined - t_restart:.2f} s and saw them all "
+              f"{sees - t_restart:.2f} s after launch; its base drifted {drift:.3f} m while no agent drove it")
         t_reform, m = swarm.wait_line(list(RELEASE), timeout=30)
         print(f"measure[router]: line of 4 after the restart (gap error {m['gap_max_rel_error']:.1%}), "
               f"{time.monotonic() - t_up:.1f} s after {victim} was up")
@@ -278,11 +279,14 @@ def test_router_topology_agents(lan, tmp_path):
 
 
 def test_peer_multicast_topology_agents(lan, tmp_path):
+    if shutil.which("ss") is None:
+        pytest.skip("the ss command (iproute2) is not installed: cannot see the peers' direct links")
     port = {"r00": 7447, "r01": 7447, "r02": 7447, "r03": 7448}  # r02 and r03 share host 3
+    listen = {rid: f"{lan.addr(HOST_OF[rid])}:{port[rid]}" for rid in RELEASE}
 
     def zenoh_table(rid):
         cfg = zenoh_config_copy(tmp_path, "peer-multicast.json5", {
-            '"tcp/0.0.0.0:0"': f'"tcp/{lan.addr(HOST_OF[rid])}:{port[rid]}"', '"wlan0"': '"vh"'})
+            '"tcp/0.0.0.0:0"': f'"tcp/{listen[rid]}"', '"wlan0"': '"vh"'})
         return {"config_file": str(cfg)}
 
     swarm = EmulatedSwarm(lan, tmp_path, zenoh_table)
@@ -290,8 +294,19 @@ def test_peer_multicast_topology_agents(lan, tmp_path):
         for rid in RELEASE:
             swarm.start_agent(rid)
         from_launch, from_up = swarm.discovery()
-        print(f"measure[peer]: full mesh (each agent logged peer_joined for the 3 others) {from_launch:.2f} s "
-              f"after the last agent was launched, {from_up:+.2f} s after it was up")
+        print(f"measure[peer]: every agent logged peer_joined for the 3 others {from_launch:.2f} s "
+              f"after the last agent was launched ({from_up:+.2f} s after it was up)")
+        # A token can arrive brokered through a third peer before the two have their own link;
+        # the scenario starts once the mesh of direct links (6 for 4 robots) is complete.
+        want = {tuple(sorted((a, b))) for a in RELEASE for b in RELEASE if a < b}
+        t_launch = max(a.started for a in swarm.agents.values())
+        deadline = time.monotonic() + 30
+        while (have := tcp_links(lan, swarm.agents, listen)) != want:
+            assert time.monotonic() < deadline, f"direct links after 30 s: {sorted(have)}"
+            swarm.assert_running()
+            time.sleep(0.2)
+        print(f"measure[peer]: full mesh of direct TCP links {time.monotonic() - t_launch:.2f} s after the last "
+              f"agent was launched")
 
         t_cut = time.monotonic()
         lan.cut(FAR_HOST)
