@@ -77,15 +77,17 @@ def plot_formation_error(path: Path, series, t_formation) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 3.2))
+    floor = 1e-4  # an exact line reads 0; draw it at the floor of the log axis
     if series:
         t, e = zip(*series)
-        ax.plot(t, e, lw=1.5)
+        ax.plot(t, np.maximum(np.asarray(e, dtype=float), floor), lw=1.5)
     if t_formation is not None:
         ax.axvline(t_formation, color="g", ls="--", label=f"established at {t_formation:.1f} s")
         ax.legend()
     ax.set_xlabel("time (s)")
     ax.set_ylabel("formation error (spread/D1 + gap error)")
-    ax.set_yscale("symlog", linthresh=0.05)
+    ax.set_yscale("log")
+    ax.set_ylim(bottom=floor)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
