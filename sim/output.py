@@ -92,3 +92,34 @@ def plot_formation_error(path: Path, series, t_formation) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def save_swarm_snapshot(path: Path, world, links, margin_m: float = 1.5) -> None:
+    """Fig 16-style picture: the whole arena, and beside it a close-up of the swarm (robots,
+    detections, neighbour links within Delta_d, the plume around them)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm
+
+    from sim.render import draw_snapshot
+
+    fig, (whole, near) = plt.subplots(1, 2, figsize=(12, 5.5), dpi=100)
+    draw_snapshot(whole, world, links)
+    draw_snapshot(near, world, links, title="the swarm (close-up)")
+    poses = world.poses()
+    if poses:
+        xy = np.array([p[:2] for p in poses.values()])
+        lo, hi = xy.min(axis=0) - margin_m, xy.max(axis=0) + margin_m
+        half = 0.5 * max(hi - lo)
+        c = 0.5 * (lo + hi)
+        near.set_xlim(c[0] - half, c[0] + half)
+        near.set_ylim(c[1] - half, c[1] + half)
+        whole.add_patch(matplotlib.patches.Rectangle((c[0] - half, c[1] - half), 2 * half, 2 * half,
+                                                     fill=False, ec="k", lw=0.8, ls="--"))
+    image = next((im for im in whole.images if isinstance(im.norm, LogNorm)), None)
+    if image is not None:
+        fig.colorbar(image, ax=[whole, near], shrink=0.7, label="concentration (g/m$^3$)")
+    fig.savefig(path, format="png")
+    plt.close(fig)

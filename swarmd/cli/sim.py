@@ -169,11 +169,10 @@ def run_sim(args) -> dict:
 
 def _snapshot(path: Path, world, delta_d: float) -> None:
     from sim import output
-    from sim.render import save_snapshot
 
     poses = world.poses()
-    pos = [poses[r] for r in sorted(poses)]
-    save_snapshot(path, world, output.links_of(pos, delta_d))
+    pos = [poses[r] for r in world.robot_ids]
+    output.save_swarm_snapshot(path, world, output.links_of(pos, delta_d))
 
 
 def _print_summary(s: dict, out: str) -> None:
