@@ -13,6 +13,13 @@ forms, cutting host 3's link makes the near robots report r02/r03 peer_lost with
 while keeping their own line, healing brings peer_joined and the line back, and an agent killed
 with SIGKILL is reported lost and rejoins once restarted. Peer topology (multicast scouting pinned
 to the veth): discovery, cut (the far pair keeps each other on its host), heal.
+
+"Dropped from the table" is the agent's first peer_lost for the robot: its state timeout
+(agent.peer_timeout_s, 1.5 s) or the withdrawal of its liveliness token (lease 2 s), whichever
+comes first. In peer mode Zenoh does not always withdraw the tokens of two peers cut off together
+(partition_token_probe.py shows it with bare sessions), so there only the table drop is required
+and the missing withdrawals are counted. Late states between robots that are still linked (a
+loaded machine stalls the agents' loops) are counted, not failed; a lost token between them fails.
 Timings are printed (`pytest -s`). Without permission to create namespaces the tests skip and say why.
 """
 
@@ -248,6 +255,7 @@ def test_router_topology_agents(lan, tmp_path):
         assert worst_near["gap_max_rel_error"] <= 0.3 and worst_near["along_wind_spread_m"] <= 0.5 * D1
 
         # ---- heal: everyone back, one line again
+        at_heal = swarm.metrics(list(RELEASE))
         t_heal = time.monotonic()
         lan.heal(FAR_HOST)
         back = max(swarm.agents[n].wait("peer_joined", f, after=t_heal, timeout=30).t for n in NEAR for f in FAR)
@@ -257,8 +265,9 @@ def test_router_topology_agents(lan, tmp_path):
         for far in FAR:
             swarm.agents[far].wait("resume", after=t_heal, timeout=10)
         t_reform, m = swarm.wait_line(list(RELEASE), timeout=30)
-        print(f"measure[router]: line of 4 formed again {time.monotonic() - 2.0 - t_heal:.1f} s after the heal "
-              f"(gap error {m['gap_max_rel_error']:.1%})")
+        print(f"measure[router]: one line of 4 (held 2 s) from {time.monotonic() - 2.0 - t_heal:.1f} s after the heal, "
+              f"gap error {m['gap_max_rel_error']:.1%} (at the heal: {at_heal['gap_max_rel_error']:.1%}; "
+              f"the far pair held position while cut off)")
 
         # ---- SIGKILL one agent (alone on host 2), restart it where its robot now is
         victim = "r01"
