@@ -45,6 +45,7 @@ class SerialTransport:
         self._wlock = threading.Lock()
         self.bytes_in = 0
         self.bytes_out = 0
+        self.write_timeouts = 0  # late (but complete) writes, see write()
 
     @property
     def cause(self) -> str:
@@ -101,6 +102,10 @@ class SerialTransport:
             try:
                 ser.write(data)
                 ser.flush()
+            except serial.SerialTimeoutException:
+                # pyserial checks its deadline *after* os.write, so a descheduled process sees
+                # "Write timeout" for a write that went out whole. An unplug raises EIO instead.
+                self.write_timeouts += 1
             except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
                 raise DriverFault(self.cause, f"write to {self.port} failed ({exc}): unplugged?") from None
         self.bytes_out += len(data)

@@ -332,7 +332,12 @@ class Agent:
             d.stop()
         elif self.running and not self.estopped and not self._holding:
             cmd, _diag = self.controller.step(obs, nb, dt)
-        d.act(cmd)
+        try:
+            d.act(cmd)
+        except DriverFault as exc:  # e.g. the serial port went away mid-write
+            d.stop()
+            self._set_faults((exc.cause,))
+            return obs
         if not d.lockstep or obs.tick % max(1, int(self.settings.rate_hz)) == 0:
             self._publish_status()
         if self.settings.watchdog and not d.lockstep:

@@ -75,6 +75,9 @@ class PeerTable:
             old = [r for r, p in self._peers.items() if now - p.received > self.timeout_s]
             for r in old:
                 del self._peers[r]
+                # Forget its token too: Zenoh may never deliver the DELETE of a peer cut off
+                # together with others, and the token PUT on its return must count as a join.
+                self._alive.discard(r)
             return old
 
     def robots(self) -> list[str]:

@@ -71,3 +71,34 @@ def test_stalled_loop_stops_the_wheels_and_reports():
         agent.close()
         sub.undeclare()
         router.close()
+
+
+class FailingActBody(HangingBody):
+    """act() raises like a serial port unplugged in the middle of a write."""
+
+    def act(self, cmd):
+        from drivers.base import DriverFault
+
+        raise DriverFault("serial:roomba", "write failed: unplugged?")
+
+
+def test_fault_in_act_stops_and_reports_without_crashing():
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    router = open_session(loopback_settings("router", listen=[ep]))
+    cfg = load_config_dict({"robot_id": "w2", "swarm_id": "wd", "zenoh": {"mode": "client", "connect": [ep]},
+                            "agent": {"watchdog": False}})
+    body = FailingActBody()
+    agent = Agent(cfg, driver=body)
+    agent.start()
+    loop = threading.Thread(target=agent.run, daemon=True)
+    loop.start()
+    try:
+        time.sleep(0.5)
+        assert loop.is_alive() and not agent.crashed
+        assert len(body.stops) >= 3  # every failed act() was followed by a stop
+        assert "serial:roomba" in agent._faults
+    finally:
+        agent.stopping.set()
+        loop.join(5)
+        agent.close()
+        router.close()
