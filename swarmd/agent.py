@@ -63,6 +63,7 @@ class Agent:
         self.overruns = 0
         self._last_loop = time.monotonic()
         self._faults: tuple[str, ...] = ()
+        self._act_fault: str | None = None  # the cause of the last failed act(), until one succeeds
         self._detecting = False
         self._holding = False
         self._had_peers = False
@@ -293,7 +294,7 @@ class Agent:
         self._last_loop = now
         self._stalled = False
         self._loops += 1
-        self._set_faults(tuple(obs.faults))
+        self._set_faults(tuple(obs.faults) + ((self._act_fault,) if self._act_fault else ()))
         try:
             self._publish_state(obs)
         except Exception:
@@ -334,9 +335,12 @@ class Agent:
             cmd, _diag = self.controller.step(obs, nb, dt)
         try:
             d.act(cmd)
+            if self._act_fault:
+                self._act_fault = None  # a command went through again: cleared at the next observation
         except DriverFault as exc:  # e.g. the serial port went away mid-write
             d.stop()
-            self._set_faults((exc.cause,))
+            self._act_fault = exc.cause
+            self._set_faults(tuple(obs.faults) + (exc.cause,))
             return obs
         if not d.lockstep or obs.tick % max(1, int(self.settings.rate_hz)) == 0:
             self._publish_status()
