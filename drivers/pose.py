@@ -52,12 +52,7 @@ class PoseEstimator:
             self._sub = self._session.declare_subscriber(self.key, self._on_sample)
 
     def _on_sample(self, sample) -> None:
-        try:
-            payload = sample.payload.to_bytes()
-        except Exception:
-            self.drops.add("bad_payload")
-            return
-        msg = messages.receive("pose_fix", payload, self.drops)
+        msg = messages.receive_sample("pose_fix", sample, self.drops)
         if msg is not None:
             self.apply_fix(msg["pose"])
 

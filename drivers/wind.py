@@ -59,12 +59,7 @@ class ZenohWind:
         self._sub = self.session.declare_subscriber(self.key, self._on_sample)
 
     def _on_sample(self, sample) -> None:
-        try:
-            payload = sample.payload.to_bytes()
-        except Exception:
-            self.drops.add("bad_payload")
-            return
-        msg = messages.receive("wind", payload, self.drops)
+        msg = messages.receive_sample("wind", sample, self.drops)
         if msg is None:
             return
         self._wind = np.asarray(msg["wind"], dtype=float)

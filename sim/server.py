@@ -23,7 +23,7 @@ from drivers.sim_protocol import decode_cmd, encode_obs
 from sim.world import World
 from swarmd import keys
 from swarmd.bus import publisher
-from swarmd.messages import BadMessage, DropCounter, pack, receive
+from swarmd.messages import BadMessage, DropCounter, pack, receive_sample
 
 log = logging.getLogger("sim.server")
 
@@ -71,14 +71,14 @@ class SimServer:
             self._cond.notify_all()
 
     def _on_event(self, sample) -> None:
-        ev = receive("event", sample.payload.to_bytes(), self.drops)
+        ev = receive_sample("event", sample, self.drops)
         if ev is not None:
             with self._cond:
                 self.events.append(ev)
                 self._cond.notify_all()
 
     def _on_status(self, sample) -> None:
-        st = receive("status", sample.payload.to_bytes(), self.drops)
+        st = receive_sample("status", sample, self.drops)
         if st is not None:
             self.status[st["robot"]] = st
 

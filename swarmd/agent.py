@@ -32,7 +32,7 @@ from swarmd.bus import open_session, publisher
 from swarmd.config import AgentConfig
 from swarmd.control import Controller, ControlParams
 from swarmd.errors import ConfigError
-from swarmd.messages import DropCounter, pack, receive
+from swarmd.messages import DropCounter, pack, receive_sample
 from swarmd.peers import PeerTable
 from swarmd.sdnotify import WatchdogFeeder, notify
 
@@ -128,7 +128,7 @@ class Agent:
 
     # ------------------------------------------------------------------ Zenoh callbacks
     def _on_state(self, sample) -> None:
-        st = receive("state", sample.payload.to_bytes(), self.drops)
+        st = receive_sample("state", sample, self.drops)
         if st is None:
             return
         if keys.robot_of(str(sample.key_expr)) != st["robot"]:
@@ -147,7 +147,7 @@ class Agent:
             self.event("peer_joined" if alive else "peer_lost", robot)
 
     def _on_control(self, sample) -> None:
-        msg = receive("control", sample.payload.to_bytes(), self.drops)
+        msg = receive_sample("control", sample, self.drops)
         if msg is None:
             return
         if msg["cmd"] == "estop":

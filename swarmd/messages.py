@@ -270,3 +270,13 @@ def receive(kind: str, payload: bytes, drops: DropCounter) -> dict[str, Any] | N
 # Names used in the interface notes given to other modules.
 encode = pack
 decode = unpack
+
+
+def receive_sample(kind: str, sample, drops: DropCounter) -> dict[str, Any] | None:
+    """receive() on a Zenoh sample (its payload read defensively): the one way callbacks decode."""
+    try:
+        payload = sample.payload.to_bytes()
+    except Exception:
+        drops.add(f"{kind}:bad_payload")
+        return None
+    return receive(kind, payload, drops)
