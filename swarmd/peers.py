@@ -28,6 +28,7 @@ class PeerTable:
         self._peers: dict[str, Peer] = {}
         self._alive: set[str] = set()  # robots holding a liveliness token
         self._gone: set[str] = set()  # robots whose token was withdrawn (until they publish again)
+        self._expired: set[str] = set()  # dropped by timeout while their token seemed present
         self._cond = threading.Condition()
 
     # ---- writers (Zenoh callback threads)
@@ -53,10 +54,12 @@ class PeerTable:
             if alive:
                 changed = robot not in self._alive
                 self._alive.add(robot)
+                self._expired.discard(robot)
                 self._gone.discard(robot)
             else:
-                changed = robot in self._alive or robot in self._peers
+                changed = robot in self._alive or robot in self._peers or robot in self._expired
                 self._alive.discard(robot)
+                self._expired.discard(robot)
                 self._peers.pop(robot, None)
                 self._gone.add(robot)
             self._cond.notify_all()
@@ -77,7 +80,10 @@ class PeerTable:
                 del self._peers[r]
                 # Forget its token too: Zenoh may never deliver the DELETE of a peer cut off
                 # together with others, and the token PUT on its return must count as a join.
-                self._alive.discard(r)
+                # Remember it, so that a DELETE that does come still counts as the token's loss.
+                if r in self._alive:
+                    self._alive.discard(r)
+                    self._expired.add(r)
             return old
 
     def robots(self) -> list[str]:

@@ -59,8 +59,8 @@ def test_malformed_state_messages_are_counted_not_fatal(swarm3):
                 b"x" * 100000]
         for _ in range(5):
             for j in junk:
-                s.put(key, j)
-        time.sleep(0.5)
+                s.put(key, j, congestion_control=zenoh.CongestionControl.BLOCK)  # the default may drop
+        time.sleep(2.0)
         out = swarm3.run_trial(TrialSetup(seed=3, seconds=30, release_region=REGION))
     assert out["robots"] == 3 and not out["lost_robots"]
     assert all(p.poll() is None for p in swarm3.procs.values())  # every agent still running
