@@ -9,6 +9,7 @@ ignore bytes sent at the wrong speed, as a real UART would turn them into garbag
 
 from __future__ import annotations
 
+import abc
 import errno
 import os
 import select
@@ -22,7 +23,7 @@ _SPEEDS = {getattr(termios, f"B{r}"): r for r in (300, 600, 1200, 2400, 4800, 96
                                                    57600, 115200, 230400)}
 
 
-class PtyDevice:
+class PtyDevice(abc.ABC):
     """Subclasses implement on_bytes(data) and optionally tick(now); call write() to answer."""
 
     name = "device"
@@ -136,8 +137,9 @@ class PtyDevice:
                         self.tick(now)
                 next_tick = max(next_tick + self.tick_period_s, now)
 
+    @abc.abstractmethod
     def on_bytes(self, data: bytes) -> None:
-        raise NotImplementedError
+        """Bytes the host wrote to the device (the device's protocol lives in the subclass)."""
 
     def tick(self, now: float) -> None:
         """Called every tick_period_s while plugged."""

@@ -2,12 +2,12 @@
 
 import json
 import os
-import time
 
 import numpy as np
 import pytest
 
 from drivers.base import DriverFault
+from drivers_wait import wait_for
 from drivers.gas import calibration, protocol, sensors
 from drivers.gas.bridge import Channel, GasBridge
 from drivers.gas.detector import GasDetector
@@ -186,13 +186,7 @@ def test_calibration_errors_name_the_field(tmp_path):
 # ----------------------------------------------------------------- bridge over a pty
 
 def _wait(pred, timeout=3.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.02)
-    raise AssertionError("condition not met in time")
+    return wait_for(pred, timeout, step=0.02)
 
 
 def test_bridge_over_pty_detects_the_plume_and_survives_an_unplug():

@@ -20,18 +20,11 @@ from sim.world import World
 from swarmd import keys, messages
 from swarmd.errors import ConfigError
 from swarmd.zenoh_config import free_tcp_port, loopback_settings, to_zenoh_config
+from drivers_wait import wait_for
 
 SWARM = "hw"
 
 
-def wait_for(pred, timeout=3.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.01)
-    raise AssertionError("condition not met in time")
 
 
 # ----------------------------------------------------------------- config

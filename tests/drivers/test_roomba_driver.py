@@ -15,16 +15,9 @@ from drivers.roomba.base import RoombaBase
 from drivers.roomba.odometry import EncoderOdometry, Geometry, wheel_speeds, wrap_delta
 from drivers.transport import explain_open_error
 from sim.emulators.roomba import RoombaEmulator
+from drivers_wait import wait_for
 
 
-def wait_for(pred, timeout=3.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.01)
-    raise AssertionError("condition not met in time")
 
 
 # ----------------------------------------------------------------- odometry (pure)

@@ -13,18 +13,11 @@ from drivers.base import DriverFault
 from drivers.urg import scip
 from drivers.urg.ranger import UrgRanger
 from sim.emulators.urg import UrgEmulator
+from drivers_wait import wait_for
 
 BEAMS = np.linspace(-2.09, 2.09, 683)
 
 
-def wait_for(pred, timeout=3.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.01)
-    raise AssertionError("condition not met in time")
 
 
 @pytest.fixture
