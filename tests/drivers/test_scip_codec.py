@@ -8,7 +8,20 @@ import pytest
 from drivers.urg import scip
 from swarmd.errors import ConfigError, RemoteProtocolError
 
-FIXTURES = Path(__file__).resolve().parents[2].parent / "shared" / "fixtures"
+def _fixtures_dir() -> Path:
+    """The shared fixtures: $SWARMD_SHARED_DIR, else ../shared beside the clone (as in CI), else
+    the workplace copy at /work/shared (a clone made elsewhere, e.g. under /tmp)."""
+    import os
+
+    candidates = [os.environ.get("SWARMD_SHARED_DIR"), Path(__file__).resolve().parents[2].parent / "shared",
+                  "/work/shared"]
+    for c in candidates:
+        if c and (Path(c) / "fixtures").is_dir():
+            return Path(c) / "fixtures"
+    raise RuntimeError(f"shared fixtures not found in any of {candidates}")
+
+
+FIXTURES = _fixtures_dir()
 GD_FIXTURE = FIXTURES / "breezyslam" / "exp1_scan0_GD.scip"
 
 
