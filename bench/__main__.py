@@ -1,27 +1,22 @@
-"""Run every bench module in turn: `python -m bench`. Add a module name to BENCH_MODULES to extend."""
+"""Run every bench module in turn: `python -m bench`. Add a module to BENCH_MODULES to extend."""
 
 from __future__ import annotations
 
-import importlib
 import sys
 import time
 
-BENCH_MODULES = [
-    "bench.coverage_speed",
-    "bench.sweep_time",
-    "bench.world_speed",
-    "bench.lockstep",
-    "bench.campaign_time",
-    "bench.load_30",
-]
+from bench import campaign_time, coverage_speed, load_30, lockstep, sweep_time, world_speed
+
+BENCH_MODULES = [coverage_speed, sweep_time, world_speed, lockstep, campaign_time, load_30]
 
 
 def main() -> int:
     failed = []
-    for name in BENCH_MODULES:
+    for module in BENCH_MODULES:
+        name = module.__name__
         print(f"== {name}", flush=True)
         t0 = time.perf_counter()
-        rc = importlib.import_module(name).main([])
+        rc = module.main([])
         print(f"== {name}: exit {rc} in {time.perf_counter() - t0:.1f} s", flush=True)
         if rc:
             failed.append(name)

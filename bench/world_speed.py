@@ -15,7 +15,7 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from drivers.base import Command
+from swarmd.driver import Command
 from sim.world import World
 
 

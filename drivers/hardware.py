@@ -16,7 +16,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from drivers.base import STOP, Command, Driver, DriverFault, Observation
+from swarmd.driver import STOP, Command, Driver, DriverFault, Observation
 from drivers.gas import calibration
 from drivers.gas.bridge import Channel, GasBridge
 from drivers.pose import PoseEstimator
@@ -24,7 +24,7 @@ from drivers.roomba.base import RoombaBase
 from drivers.roomba.odometry import GEOMETRY, Geometry
 from drivers.urg.ranger import UrgRanger
 from drivers.wind import FixedWind, SerialAnemometer, ZenohWind
-from swarmd.errors import ConfigError
+from swarmd.errors import ConfigError, config_error
 
 
 class _M(BaseModel):
@@ -103,15 +103,6 @@ class HardwareConfig(_M):
     pose: PoseConfig = Field(default_factory=PoseConfig)
 
 
-def _lookup(data, loc):
-    for k in loc:
-        try:
-            data = data[k]
-        except (KeyError, IndexError, TypeError):
-            return None
-    return data
-
-
 def validate_config(config: dict) -> HardwareConfig:
     """The [driver] table -> HardwareConfig; errors name the field, e.g. driver.roomba.port."""
     if isinstance(config, HardwareConfig):
@@ -121,17 +112,22 @@ def validate_config(config: dict) -> HardwareConfig:
     try:
         cfg = HardwareConfig.model_validate(config)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = [p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-"))]
-        field = ".".join(["driver", *(str(p) if not isinstance(p, int) else f"[{p}]" for p in loc)])
-        field = field.replace(".[", "[")
-        raise ConfigError(field, _lookup(config, loc), err["msg"]) from None
+        raise config_error(exc, config, origin="driver") from None
     if cfg.wind.source == "serial" and not cfg.wind.port:
         raise ConfigError("driver.wind.port", cfg.wind.port, "required when driver.wind.source is 'serial'")
     if cfg.urg and cfg.urg.start_step is not None and cfg.urg.end_step is not None \
             and cfg.urg.end_step < cfg.urg.start_step:
         raise ConfigError("driver.urg.end_step", cfg.urg.end_step, "must not be below driver.urg.start_step")
     return cfg
+
+
+def named_files(config: dict) -> list[tuple[str, str]]:
+    """The files (not devices) a [driver] table names, as (field, path), for `swarmd --check`."""
+    cfg = validate_config(config)
+    out = []
+    if cfg.gas is not None and cfg.gas.calibration:
+        out.append(("driver.gas.calibration", cfg.gas.calibration))
+    return out
 
 
 class HardwareDriver(Driver):

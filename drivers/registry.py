@@ -1,26 +1,51 @@
-"""Choose a body by the `kind` of the config's [driver] table."""
+"""The driver kinds this package provides, added to the core's table (swarmd.driver) on import.
+
+    kind = "sim"       the lockstep sim driver (drivers/sim_client.py): no other fields
+    kind = "hardware"  a real robot composed from the [driver] table (drivers/hardware.py)
+
+Builders import their modules lazily, so that importing `drivers` stays cheap.
+"""
 
 from __future__ import annotations
 
-from drivers.base import Driver
+from swarmd.driver import DriverKind, register_kind
 from swarmd.errors import ConfigError
-from swarmd.messages import DropCounter
-
-KINDS = ("sim", "hardware")
 
 
-def make_driver(driver_cfg: dict, session, swarm_id: str, robot_id: str, drops: DropCounter | None = None) -> Driver:
-    """Build (not open) the driver for a validated agent config's [driver] table."""
-    kind = driver_cfg.get("kind")
-    if kind == "sim":
-        extra = set(driver_cfg) - {"kind"}
-        if extra:
-            raise ConfigError(f"driver.{sorted(extra)[0]}", driver_cfg[sorted(extra)[0]], "unknown field for kind='sim'")
-        from drivers.sim_client import SimDriver
+def _validate_sim(table: dict) -> None:
+    extra = sorted(set(table) - {"kind"})
+    if extra:
+        raise ConfigError(f"driver.{extra[0]}", table[extra[0]], "unknown field for kind='sim'")
 
-        return SimDriver(session, swarm_id, robot_id, drops)
-    if kind == "hardware":
-        from drivers.hardware import HardwareDriver
 
-        return HardwareDriver(driver_cfg, zenoh_session=session, swarm_id=swarm_id, robot_id=robot_id)
-    raise ConfigError("driver.kind", kind, f"must be one of {', '.join(KINDS)}")
+def _build_sim(table, session, swarm_id, robot_id, drops):
+    from drivers.sim_client import SimDriver
+
+    return SimDriver(session, swarm_id, robot_id, drops)
+
+
+def _validate_hardware(table: dict) -> None:
+    from drivers.hardware import validate_config
+
+    validate_config(table)
+
+
+def _build_hardware(table, session, swarm_id, robot_id, drops):
+    from drivers.hardware import HardwareDriver
+
+    return HardwareDriver(table, zenoh_session=session, swarm_id=swarm_id, robot_id=robot_id)
+
+
+def _hardware_files(table: dict) -> list[tuple[str, str]]:
+    from drivers.hardware import named_files
+
+    return named_files(table)
+
+
+SIM = DriverKind("sim", _validate_sim, _build_sim)
+HARDWARE = DriverKind("hardware", _validate_hardware, _build_hardware, _hardware_files)
+
+for _kind in (SIM, HARDWARE):
+    register_kind(_kind)
+
+KINDS = tuple(k.name for k in (SIM, HARDWARE))

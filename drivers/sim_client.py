@@ -10,7 +10,7 @@ from __future__ import annotations
 import queue
 import threading
 
-from drivers.base import STOP, Command, Driver, Observation
+from swarmd.driver import STOP, Command, Driver, Observation
 from drivers.sim_protocol import decode_obs, encode_cmd
 from swarmd import keys
 from swarmd.bus import publisher

@@ -16,8 +16,9 @@ import math
 
 import numpy as np
 
-from drivers.base import Command, Observation
-from swarmd.messages import BadMessage, _bool, _int, _num, _robot, _vec, pack, unpack_map
+from swarmd.driver import Command, Observation
+from swarmd.errors import BadMessage
+from swarmd.messages import field_bool, field_int, field_num, field_robot, field_vec, pack, unpack_map
 
 MAX_BEAMS = 4096
 
@@ -52,23 +53,23 @@ def decode_obs(payload: bytes) -> Observation:
     ranges = np.frombuffer(raw, dtype="<f4").astype(float)
     if np.any(np.isnan(ranges)) or np.any(ranges < 0):
         raise BadMessage("bad_field", "ranges hold NaN or negative values")
-    angle_min = _num(d, "angle_min")
-    angle_step = _num(d, "angle_step")
+    angle_min = field_num(d, "angle_min")
+    angle_step = field_num(d, "angle_step")
     faults = d.get("faults", [])
     if not isinstance(faults, list) or len(faults) > 16 or not all(isinstance(f, str) and len(f) < 64 for f in faults):
         raise BadMessage("bad_field", "faults must be a short list of strings")
     return Observation(
-        t=_num(d, "t"),
-        pose=np.array(_vec(d, "pose", 3)),
-        velocity=np.array(_vec(d, "velocity", 2)),
-        wind=np.array(_vec(d, "wind", 2)),
-        gas=_num(d, "gas"),
-        detection=_bool(d, "detection"),
+        t=field_num(d, "t"),
+        pose=np.array(field_vec(d, "pose", 3)),
+        velocity=np.array(field_vec(d, "velocity", 2)),
+        wind=np.array(field_vec(d, "wind", 2)),
+        gas=field_num(d, "gas"),
+        detection=field_bool(d, "detection"),
         ranges=ranges,
         range_angles=angle_min + angle_step * np.arange(ranges.size),
         faults=tuple(faults),
-        tick=_int(d, "tick", lo=0),
-        swarm_size=_int(d, "swarm_size", lo=0),
+        tick=field_int(d, "tick", lo=0),
+        swarm_size=field_int(d, "swarm_size", lo=0),
     )
 
 
@@ -81,7 +82,7 @@ def encode_cmd(robot: str, tick: int, cmd: Command) -> bytes:
 
 def decode_cmd(payload: bytes) -> tuple[str, int, Command]:
     d = unpack_map(payload, "sim_cmd")
-    return _robot(d), _int(d, "tick", lo=0), Command(_num(d, "lin"), _num(d, "ang"))
+    return field_robot(d), field_int(d, "tick", lo=0), Command(field_num(d, "lin"), field_num(d, "ang"))
 
 
 __all__ = ["decode_cmd", "decode_obs", "encode_cmd", "encode_obs"]

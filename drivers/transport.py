@@ -14,7 +14,7 @@ import time
 
 import serial
 
-from drivers.base import DriverFault
+from swarmd.driver import DriverFault
 
 
 def explain_open_error(port: str, exc: BaseException) -> str:

@@ -1,7 +1,7 @@
 """Wind sources for the hardware driver: fixed, broadcast on Zenoh (as in the paper's experiments,
 where the wind was "manually provided (broadcasted) to the robots"), or a serial anemometer.
 
-All report the air velocity in the world frame, pointing where the air moves to (drivers.base).
+All report the air velocity in the world frame, pointing where the air moves to (swarmd.driver).
 The serial anemometer speaks NMEA 0183 MWV (`$WIMWV,<angle>,<R|T>,<speed>,<M|N|K>,A*hh`), the
 output of most ultrasonic anemometers: the angle is where the wind comes FROM, in degrees
 clockwise from the bow. R (relative) readings are apparent wind; the robot's own velocity is added
@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from drivers.base import DriverFault
+from swarmd.driver import DriverFault
 from drivers.transport import SerialTransport
 from swarmd import keys, messages
 from swarmd.errors import ConfigError

@@ -19,7 +19,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from swarmd.errors import ConfigError
+from swarmd.errors import ConfigError, config_error
 from swarmd.science.coverage import DEFAULT_K_M3PG, DEFAULT_S_TH
 from swarmd.science.dispersion import STABILITY_CLASSES, parse_stability
 
@@ -129,7 +129,7 @@ class PlumeConfig(_Model):
     @model_validator(mode="after")
     def _need_path(self):
         if self.model == "file" and not self.path:
-            raise ValueError("plume.path is required when plume.model is 'file'")
+            raise ConfigError("path", self.path, "required when plume.model is 'file'")
         return self
 
 
@@ -162,7 +162,7 @@ class LaserConfig(_Model):
     @model_validator(mode="after")
     def _ranges(self):
         if self.range_min_m >= self.range_max_m:
-            raise ValueError("laser.range_min_m must be below laser.range_max_m")
+            raise ConfigError("range_min_m", self.range_min_m, "must be below laser.range_max_m")
         return self
 
 
@@ -198,7 +198,7 @@ class WorldConfig(_Model):
         try:
             return super().model_validate(obj, *args, **kwargs)
         except ValidationError as exc:
-            raise _config_error(exc, obj) from None
+            raise config_error(exc, obj) from None
 
     @classmethod
     def from_file(cls, path: str | Path) -> "WorldConfig":
@@ -243,34 +243,3 @@ def _resolve_beside(data: dict, keys: tuple[str, str], base: Path) -> None:
     rel = Path(section[keys[1]])
     if not rel.is_absolute() and not rel.exists() and (base / rel).exists():
         section[keys[1]] = str(base / rel)
-
-
-def _config_error(exc: ValidationError, data: dict) -> ConfigError:
-    err = exc.errors()[0]
-    loc = [str(part) for part in err.get("loc", ())]
-    msg = err.get("msg", "invalid")
-    if msg.startswith("Value error, "):
-        msg = msg[len("Value error, ") :]
-    if err.get("type") == "extra_forbidden":
-        msg = "unknown field"
-    value = err.get("input")
-    if not loc:  # a model-level check: the message names the field
-        first = msg.split()[0] if msg.split() else ""
-        field = next((w for w in msg.split() if "." in w and w[0].isalpha()), first)
-        return ConfigError(field, _lookup(data, field), msg)
-    if err.get("type", "").startswith("model_") or isinstance(value, dict):
-        # a model-level check on a nested section: look for the dotted name in the message
-        named = next((w for w in msg.split() if "." in w and w[0].isalpha()), None)
-        if named:
-            return ConfigError(named, _lookup(data, named), msg)
-    return ConfigError(".".join(loc), value, msg)
-
-
-def _lookup(data, dotted: str):
-    cur = data
-    for part in dotted.split("."):
-        if isinstance(cur, dict) and part in cur:
-            cur = cur[part]
-        else:
-            return None
-    return cur

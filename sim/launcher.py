@@ -4,7 +4,7 @@
         outcome = swarm.run_trial(TrialSetup(seed=1, seconds=120))
 
 This process is the sim server and the Zenoh router (mode "router" on an explicit loopback
-endpoint); each agent is `python -m swarmd.agent_main` with a generated TOML config, a client of
+endpoint); each agent is `python -m swarmd.cli.agent_main` with a generated TOML config, a client of
 that router. Agents are reused across trials: a trial starts with a "reset" control message
 carrying the trial's control parameters, acknowledged by every agent with a "reset" event.
 
@@ -268,7 +268,7 @@ class SimSwarm:
         cfg_path.write_text(toml_text(self._agent_config(rid)))
         logf = open(agents_dir / f"{rid}.log", "ab")
         return subprocess.Popen(
-            [sys.executable, "-m", "swarmd.agent_main", "--config", str(cfg_path), "--log-level", self.agent_log_level],
+            [sys.executable, "-m", "swarmd.cli.agent_main", "--config", str(cfg_path), "--log-level", self.agent_log_level],
             stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent,
         )
 

@@ -18,7 +18,7 @@ import time
 
 import zenoh
 
-from drivers.base import STOP, Command
+from swarmd.driver import STOP, Command
 from drivers.sim_protocol import decode_cmd, encode_obs
 from sim.world import World
 from swarmd import keys

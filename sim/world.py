@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from drivers.base import STOP, Command, Observation
+from swarmd.driver import STOP, Command, Observation
 from sim.arena import Arena
 from sim.config import WorldConfig
 from sim.kinematics import integrate, limit_speeds, wrap_angle
@@ -370,7 +370,7 @@ def _command_tuple(robot_id: str, cmd) -> tuple[float, float]:
     try:
         v, w = float(cmd.v), float(cmd.omega)
     except (AttributeError, TypeError, ValueError):
-        raise ConfigError(f"commands.{robot_id}", cmd, "must be a drivers.base.Command") from None
+        raise ConfigError(f"commands.{robot_id}", cmd, "must be a swarmd.driver.Command") from None
     if not (math.isfinite(v) and math.isfinite(w)):
         raise ConfigError(f"commands.{robot_id}", cmd, "v and omega must be finite")
     return v, w

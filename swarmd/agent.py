@@ -25,8 +25,7 @@ import time
 
 import numpy as np
 
-from drivers.base import STOP, Command, Driver, DriverFault, Observation
-from drivers.registry import make_driver
+from swarmd.driver import STOP, Command, Driver, DriverFault, Observation, make_driver
 from swarmd import keys
 from swarmd.bus import open_session, publisher
 from swarmd.config import AgentConfig

@@ -21,7 +21,8 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from swarmd.control.params import ControlParams
-from swarmd.errors import ConfigError
+from swarmd.driver import validate_driver_table
+from swarmd.errors import ConfigError, config_error
 from swarmd.keys import check_id
 from swarmd.law import SpacingLaw, resolve_law
 from swarmd.zenoh_config import ZenohSettings
@@ -72,14 +73,6 @@ class AgentConfig(BaseModel):
         check_id(info.field_name, v)
         return v
 
-    @field_validator("driver")
-    @classmethod
-    def _driver(cls, v):
-        kind = v.get("kind")
-        if kind not in ("sim", "hardware"):
-            raise ValueError(f"driver.kind must be 'sim' or 'hardware', got {kind!r}")
-        return v
-
     # Derived, validated objects
     def spacing_law(self) -> SpacingLaw:
         try:
@@ -93,37 +86,18 @@ class AgentConfig(BaseModel):
         return params
 
 
-def _dotted(loc: tuple) -> str:
-    return ".".join(str(p) for p in loc)
-
-
-def _lookup(data: Any, loc: tuple) -> Any:
-    cur = data
-    for p in loc:
-        try:
-            cur = cur[p]
-        except (KeyError, IndexError, TypeError):
-            return None
-    return cur
-
-
 def load_config_dict(data: Any, origin: str = "config") -> AgentConfig:
-    """Validate a config mapping; the ConfigError names the dotted field and the value."""
+    """Validate a config mapping; the ConfigError names the dotted field and the value.
+
+    The [driver] table is checked against its kind in the core's table of driver kinds
+    (swarmd.driver), which the `drivers` package fills when imported."""
     if not isinstance(data, dict):
         raise ConfigError(origin, type(data).__name__, "must be a TOML table")
     try:
         cfg = AgentConfig.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = tuple(err.get("loc", ()))
-        field = _dotted(loc) or origin
-        value = _lookup(data, loc)
-        msg = str(err.get("msg", "invalid")).removeprefix("Value error, ")
-        if err.get("type") == "missing":
-            msg = "is required"
-        elif err.get("type") == "extra_forbidden":
-            msg = "unknown field"
-        raise ConfigError(field, value, msg) from None
+        raise config_error(exc, data) from None
+    validate_driver_table(cfg.driver)
     cfg.control_params()  # validate the control table against the law now, not at the first tick
     return cfg
 

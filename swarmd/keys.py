@@ -9,12 +9,13 @@ import re
 
 PROTOCOL_VERSION = 1
 
-_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+#: robot and swarm ids: one key chunk
+ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
 def check_id(kind: str, value: str) -> str:
     """Robot and swarm ids are one key chunk: letters, digits, '_' and '-' only."""
-    if not isinstance(value, str) or not _ID.match(value):
+    if not isinstance(value, str) or not ID_PATTERN.match(value):
         from swarmd.errors import ConfigError
 
         raise ConfigError(kind, value, "must be 1-64 characters of [A-Za-z0-9_-]")

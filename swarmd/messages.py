@@ -1,9 +1,11 @@
 """Wire messages: msgpack maps with a schema version, validated on receipt.
 
 Every message on a swarmd key is a msgpack map carrying ``"v": SCHEMA_VERSION``. Receivers call
-`decode(kind, payload)`, which returns a plain dict of checked, typed fields or raises
-`BadMessage(cause)`; the caller counts the cause in a `DropCounter` and drops the message. Nothing
-a peer sends can raise anything else. docs/protocol.md lists every kind and field.
+`unpack(kind, payload)`, which returns a plain dict of checked, typed fields or raises
+`BadMessage(cause)`; `receive()` / `receive_sample()` count the cause in a `DropCounter` and
+return None instead. Nothing a peer sends can raise anything else. The `field_*` checkers are
+public so that other wire formats (drivers/sim_protocol.py) validate the same way.
+docs/protocol.md lists every kind and field.
 """
 
 from __future__ import annotations
@@ -15,6 +17,9 @@ from typing import Any, Callable
 
 import msgpack
 
+from swarmd.errors import BadMessage
+from swarmd.keys import ID_PATTERN
+
 SCHEMA_VERSION = 1
 #: Larger payloads are dropped before unpacking (a state is ~150 B, a sim observation ~3 KB).
 MAX_PAYLOAD = {"sim_obs": 64 * 1024, "default": 8 * 1024}
@@ -24,15 +29,6 @@ EVENT_KINDS = (
     "peer_joined", "peer_lost", "hold", "resume", "shutdown", "overrun",
 )
 CONTROL_COMMANDS = ("start", "stop", "estop", "reset", "params")
-
-
-class BadMessage(Exception):
-    """A received message that is not valid; `cause` is a short counter label."""
-
-    def __init__(self, cause: str, detail: str = ""):
-        super().__init__(f"{cause}: {detail}" if detail else cause)
-        self.cause = cause
-        self.detail = detail
 
 
 class DropCounter:
@@ -59,7 +55,7 @@ class DropCounter:
 # ---- field checkers: each returns the clean value or raises BadMessage("bad_field", name)
 
 
-def _num(d: dict, name: str, *, required: bool = True, default: float | None = None) -> float | None:
+def field_num(d: dict, name: str, *, required: bool = True, default: float | None = None) -> float | None:
     if name not in d:
         if required:
             raise BadMessage("missing_field", name)
@@ -73,7 +69,7 @@ def _num(d: dict, name: str, *, required: bool = True, default: float | None = N
     return v
 
 
-def _int(d: dict, name: str, *, required: bool = True, default: int | None = None, lo: int = -(2**62)) -> int | None:
+def field_int(d: dict, name: str, *, required: bool = True, default: int | None = None, lo: int = -(2**62)) -> int | None:
     if name not in d:
         if required:
             raise BadMessage("missing_field", name)
@@ -86,7 +82,7 @@ def _int(d: dict, name: str, *, required: bool = True, default: int | None = Non
     return v
 
 
-def _vec(d: dict, name: str, n: int, *, required: bool = True) -> list[float] | None:
+def field_vec(d: dict, name: str, n: int, *, required: bool = True) -> list[float] | None:
     if name not in d:
         if required:
             raise BadMessage("missing_field", name)
@@ -105,7 +101,7 @@ def _vec(d: dict, name: str, n: int, *, required: bool = True) -> list[float] | 
     return out
 
 
-def _str(d: dict, name: str, *, required: bool = True, choices=None, max_len: int = 256) -> str | None:
+def field_str(d: dict, name: str, *, required: bool = True, choices=None, max_len: int = 256) -> str | None:
     if name not in d:
         if required:
             raise BadMessage("missing_field", name)
@@ -118,7 +114,7 @@ def _str(d: dict, name: str, *, required: bool = True, choices=None, max_len: in
     return v
 
 
-def _bool(d: dict, name: str, *, required: bool = True, default: bool = False) -> bool:
+def field_bool(d: dict, name: str, *, required: bool = True, default: bool = False) -> bool:
     if name not in d:
         if required:
             raise BadMessage("missing_field", name)
@@ -129,11 +125,9 @@ def _bool(d: dict, name: str, *, required: bool = True, default: bool = False) -
     return v
 
 
-def _robot(d: dict) -> str:
-    from swarmd.keys import _ID
-
-    r = _str(d, "robot", max_len=64)
-    if not _ID.match(r):
+def field_robot(d: dict) -> str:
+    r = field_str(d, "robot", max_len=64)
+    if not ID_PATTERN.match(r):
         raise BadMessage("bad_field", "robot id is not [A-Za-z0-9_-]{1,64}")
     return r
 
@@ -143,23 +137,23 @@ def _robot(d: dict) -> str:
 
 def _state(d: dict) -> dict:
     return {
-        "robot": _robot(d),
-        "seq": _int(d, "seq", lo=0),
-        "tick": _int(d, "tick", required=False, default=-1, lo=-1),
-        "t": _num(d, "t"),
-        "pose": _vec(d, "pose", 3),
-        "wind": _vec(d, "wind", 2),
-        "gas": _num(d, "gas"),
-        "detection": _bool(d, "detection"),
+        "robot": field_robot(d),
+        "seq": field_int(d, "seq", lo=0),
+        "tick": field_int(d, "tick", required=False, default=-1, lo=-1),
+        "t": field_num(d, "t"),
+        "pose": field_vec(d, "pose", 3),
+        "wind": field_vec(d, "wind", 2),
+        "gas": field_num(d, "gas"),
+        "detection": field_bool(d, "detection"),
     }
 
 
 def _event(d: dict) -> dict:
     return {
-        "robot": _robot(d),
-        "t": _num(d, "t"),
-        "kind": _str(d, "kind", choices=EVENT_KINDS),
-        "detail": _str(d, "detail", required=False, max_len=1024) or "",
+        "robot": field_robot(d),
+        "t": field_num(d, "t"),
+        "kind": field_str(d, "kind", choices=EVENT_KINDS),
+        "detail": field_str(d, "detail", required=False, max_len=1024) or "",
     }
 
 
@@ -179,9 +173,9 @@ def _params(d: dict) -> dict:
 
 def _control(d: dict) -> dict:
     return {
-        "cmd": _str(d, "cmd", choices=CONTROL_COMMANDS),
-        "t": _num(d, "t", required=False, default=0.0),
-        "trial": _str(d, "trial", required=False, max_len=128),
+        "cmd": field_str(d, "cmd", choices=CONTROL_COMMANDS),
+        "t": field_num(d, "t", required=False, default=0.0),
+        "trial": field_str(d, "trial", required=False, max_len=128),
         "params": _params(d),
     }
 
@@ -193,22 +187,22 @@ def _status(d: dict) -> dict:
     ):
         raise BadMessage("bad_field", "drops must be a map of cause -> count")
     return {
-        "robot": _robot(d),
-        "t": _num(d, "t"),
-        "running": _bool(d, "running"),
-        "estop": _bool(d, "estop"),
-        "overruns": _int(d, "overruns", lo=0),
-        "loops": _int(d, "loops", lo=0),
+        "robot": field_robot(d),
+        "t": field_num(d, "t"),
+        "running": field_bool(d, "running"),
+        "estop": field_bool(d, "estop"),
+        "overruns": field_int(d, "overruns", lo=0),
+        "loops": field_int(d, "loops", lo=0),
         "drops": drops,
     }
 
 
 def _wind(d: dict) -> dict:
-    return {"t": _num(d, "t"), "wind": _vec(d, "wind", 2)}
+    return {"t": field_num(d, "t"), "wind": field_vec(d, "wind", 2)}
 
 
 def _pose_fix(d: dict) -> dict:
-    return {"t": _num(d, "t"), "pose": _vec(d, "pose", 3)}
+    return {"t": field_num(d, "t"), "pose": field_vec(d, "pose", 3)}
 
 
 VALIDATORS: dict[str, Callable[[dict], dict]] = {
@@ -265,11 +259,6 @@ def receive(kind: str, payload: bytes, drops: DropCounter) -> dict[str, Any] | N
     except BadMessage as exc:
         drops.add(f"{kind}:{exc.cause}")
         return None
-
-
-# Names used in the interface notes given to other modules.
-encode = pack
-decode = unpack
 
 
 def receive_sample(kind: str, sample, drops: DropCounter) -> dict[str, Any] | None:

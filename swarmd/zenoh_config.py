@@ -9,6 +9,7 @@ applied on top. Secrets (passwords, private keys) are read from files and never 
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Literal
 
@@ -71,6 +72,22 @@ def _read_secret(path: str, field: str) -> str:
     return text[0].strip()
 
 
+def parser_message(exc: Exception) -> str:
+    """The JSON5 parser's error without its excerpt of the file (the line shown could hold a password)."""
+    kept = []
+    for line in str(exc).splitlines():
+        line = line.strip()
+        if line.startswith("-->"):
+            kept.append("at line:column " + line.removeprefix("-->").strip())
+        elif line.startswith("= "):
+            kept.append(re.sub(r" at /\S+:\d+\.?$", "", line.removeprefix("= ")))
+    if not kept:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        kept = [re.sub(r" at /\S+:\d+\.?$", "", first)]
+    # serde quotes offending values ('invalid type: string "..."'): never echo them
+    return re.sub(r'(string|str) \\?"(?:[^"\\]|\\.)*\\?"', r"\1 <redacted>", "; ".join(kept))
+
+
 def _json(v) -> str:
     return json.dumps(v)
 
@@ -83,8 +100,6 @@ def to_zenoh_config(settings: ZenohSettings):
         try:
             cfg = zenoh.Config.from_file(settings.config_file)
         except Exception as exc:  # zenoh raises ZError with the parser's message
-            from swarmd.cli.router import parser_message  # the parser's excerpt could hold a password
-
             raise ConfigError("zenoh.config_file", settings.config_file,
                               f"not a valid Zenoh config: {parser_message(exc)}") from None
     else:

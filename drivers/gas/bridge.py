@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drivers.base import DriverFault
+from swarmd.driver import DriverFault
 from drivers.gas import protocol, sensors
 from drivers.gas.detector import GasDetector
 from drivers.transport import SerialTransport

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drivers.base import DriverFault
+from swarmd.driver import DriverFault
 from drivers.roomba import oi
 from drivers.roomba.odometry import EncoderOdometry, Geometry, body_speeds, wheel_speeds
 from drivers.roomba.packets import decode_reply, reply_length

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.base import DriverFault
+from swarmd.driver import DriverFault
 from drivers.transport import SerialTransport
 from drivers.urg import scip
 

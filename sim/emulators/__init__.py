@@ -15,7 +15,7 @@ import tempfile
 
 import numpy as np
 
-from drivers.base import Command
+from swarmd.driver import Command
 from drivers.roomba.odometry import Geometry
 from sim.emulators.gas import EmulatedChannel, GasBridgeEmulator
 from sim.emulators.roomba import RoombaEmulator

@@ -205,12 +205,3 @@ def register(subparsers) -> None:
     iss.add_argument("--days", type=int, default=825)
     iss.add_argument("--force", action="store_true", help="overwrite existing files")
     iss.set_defaults(func=_cmd_issue)
-
-
-if __name__ == "__main__":  # `python -m swarmd.cli.certs ...` = `swarm certs ...`
-    import sys
-
-    from swarmd.cli import main as cli
-
-    cli.COMMAND_MODULES = tuple(dict.fromkeys((*cli.COMMAND_MODULES, "certs")))
-    sys.exit(cli.main(["certs", *sys.argv[1:]]))

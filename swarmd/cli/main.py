@@ -8,21 +8,13 @@ line naming the argument and its value, and exit status 2.
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 
-from drivers.base import DriverFault
+from swarmd.cli import certs, probe, router, science, sim, trials
 from swarmd.errors import ConfigError, SwarmdError
 
-# Subcommand modules under swarmd.cli, in the order they appear in --help.
-COMMAND_MODULES = (
-    "sim",
-    "science",
-    "trials",
-    "probe",
-    "router",
-    "certs",
-)
+# Subcommand modules, in the order they appear in --help.
+COMMAND_MODULES = (sim, science, trials, probe, router, certs)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -34,8 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="swarm", description="Operate a swarmd robot swarm (simulated or real).")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    for name in COMMAND_MODULES:
-        module = importlib.import_module(f"swarmd.cli.{name}")
+    for module in COMMAND_MODULES:
         module.register(sub)
     return parser
 
@@ -48,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except (SwarmdError, DriverFault) as exc:
+    except SwarmdError as exc:  # DriverFault included
         print(f"swarm {args.command}: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.base import DriverFault
+from swarmd.driver import DriverFault
 from swarmd.errors import ConfigError
 
 ROOMBA_QUERY = (7, 9, 10, 11, 12, 21, 22, 23, 25, 26, 35, 43, 44)
@@ -367,13 +367,3 @@ def _calibrate(args) -> int:
         print(f"{ch['name']} ({ch['model']}): R0 {ch['r0_ohm']:.0f} ohm, spread {100 * ch['spread']:.2f} %{note}")
     print(f"wrote {args.out} ({len(rows)} samples)")
     return 0
-
-
-def main(argv=None) -> int:
-    """Standalone entry (python -m swarmd.cli.probe probe ...), same behaviour as `swarm probe`."""
-    from swarmd.cli.main import main as swarm_main
-
-    return swarm_main(sys.argv[1:] if argv is None else argv)
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -13,7 +13,6 @@ endpoints: a config may hold a password or key paths.
 
 from __future__ import annotations
 
-import re
 import signal
 import sys
 import threading
@@ -23,29 +22,13 @@ from pydantic import ValidationError
 
 from swarmd import sdnotify
 from swarmd.errors import ConfigError, SwarmdError
-from swarmd.zenoh_config import ZenohSettings, to_zenoh_config
+from swarmd.zenoh_config import ZenohSettings, parser_message, to_zenoh_config
 
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
 
 
 class RouterError(SwarmdError):
     """The router session could not be opened (port in use, unreadable certificate, ...)."""
-
-
-def parser_message(exc: Exception) -> str:
-    """The JSON5 parser's error without its excerpt of the file (the line shown could hold a password)."""
-    kept = []
-    for line in str(exc).splitlines():
-        line = line.strip()
-        if line.startswith("-->"):
-            kept.append("at line:column " + line.removeprefix("-->").strip())
-        elif line.startswith("= "):
-            kept.append(re.sub(r" at /\S+:\d+\.?$", "", line.removeprefix("= ")))
-    if not kept:
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        kept = [re.sub(r" at /\S+:\d+\.?$", "", first)]
-    # serde quotes offending values ('invalid type: string "..."'): never echo them
-    return re.sub(r'(string|str) \\?"(?:[^"\\]|\\.)*\\?"', r"\1 <redacted>", "; ".join(kept))
 
 
 def _file_link_timings(path: str) -> tuple[dict, object]:
@@ -157,10 +140,3 @@ def register(subparsers) -> None:
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                    help="another router to connect to (repeatable)")
     p.set_defaults(func=_handler)
-
-
-if __name__ == "__main__":  # `python -m swarmd.cli.router ...` = `swarm router ...`
-    from swarmd.cli import main as cli
-
-    cli.COMMAND_MODULES = tuple(dict.fromkeys((*cli.COMMAND_MODULES, "router")))
-    sys.exit(cli.main(["router", *sys.argv[1:]]))

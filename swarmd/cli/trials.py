@@ -228,13 +228,3 @@ def cmd_report(args) -> int:
         if args.json:
             print(table_json(success_table(store.iter_trials_for_stats(camp["id"]))))
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Standalone entry (`python -m swarmd.cli.trials ACTION ...`), the same as `swarm trials`."""
-    from swarmd.cli.main import main as swarm_main
-
-    return swarm_main(["trials", *(sys.argv[1:] if argv is None else argv)])
-
-if __name__ == "__main__":
-    sys.exit(main())

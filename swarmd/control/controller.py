@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from drivers.base import Command, Observation
+from swarmd.driver import Command, Observation
 from swarmd.control.goal import upwind_force
 from swarmd.control.hyperball import hyperball_force
 from swarmd.control.lineup import lineup_force, neighbour_mask

@@ -23,33 +23,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from swarmd.errors import ConfigError
+from swarmd.errors import ConfigError, config_error
 from swarmd.law import EQ9, SpacingLaw
-
-def _dotted(loc: tuple, origin: str | None) -> str:
-    parts = [str(p) for p in loc if p not in ("", None)]
-    if origin:
-        parts.insert(0, origin)
-    return ".".join(parts) if parts else (origin or "control")
-
-
-def config_error_from(exc: ValidationError, data: Any, origin: str | None = None) -> ConfigError:
-    """The first error of a pydantic ValidationError as a ConfigError naming the dotted field."""
-    err = exc.errors(include_url=False)[0]
-    loc = tuple(err.get("loc", ()))
-    value = err.get("input")
-    reason = err.get("msg", "invalid value")
-    if not loc and isinstance(err.get("ctx"), dict) and "field" in err["ctx"]:
-        loc = (err["ctx"]["field"],)
-    # Model-level validators report the field through their message ("field=value: reason").
-    if not loc and isinstance(err.get("ctx"), dict):
-        inner = err["ctx"].get("error")
-        if isinstance(inner, ConfigError):
-            return ConfigError(_dotted((inner.field,), origin), inner.value, inner.reason)
-    if reason.startswith("Value error, "):
-        reason = reason[len("Value error, ") :]
-    return ConfigError(_dotted(loc, origin), value, reason)
-
 
 class ControlParams(BaseModel):
     """Gains and distances of the wind-biased potential-field controller (eqs 10-21)."""
@@ -122,7 +97,7 @@ class ControlParams(BaseModel):
         try:
             super().__init__(**data)
         except ValidationError as exc:
-            raise config_error_from(exc, data) from None
+            raise config_error(exc, data) from None
 
     @classmethod
     def from_dict(cls, data: Any, origin: str = "control") -> "ControlParams":
@@ -134,7 +109,7 @@ class ControlParams(BaseModel):
         try:
             return cls.model_validate(data)
         except ValidationError as exc:
-            raise config_error_from(exc, data, origin) from None
+            raise config_error(exc, data, origin) from None
         except ConfigError as exc:
             raise ConfigError(f"{origin}.{exc.field}", exc.value, exc.reason) from None
 

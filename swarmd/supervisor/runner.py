@@ -5,27 +5,23 @@ One SimSwarm (server and N agent processes) is kept open across trials with the 
 a reset between trials costs far less than relaunching N Python processes and Zenoh sessions.
 A trial that raises closes the swarm (`recover`) and the next trial relaunches it.
 
-`swarmd` never imports `sim` at module level (DESIGN.md dependency direction); the launcher is
-looked up when a simulated campaign actually runs.
+The supervisor is an application (ARCHITECTURE.md, layers): it imports the simulator directly.
 """
 
 from __future__ import annotations
 
-import importlib
 import time
 from typing import Any
 
 from swarmd.errors import ConfigError
-from swarmd.supervisor.established import DEFAULTS as ESTABLISHED_DEFAULTS
 from swarmd.supervisor.records import TrialResult, TrialRow
 from swarmd.supervisor.spec import CampaignSpec
 
 
 def _launcher():
-    try:
-        return importlib.import_module("sim.launcher")
-    except ImportError as exc:
-        raise ConfigError("mode", "sim", f"the simulator launcher is not installed ({exc})") from None
+    from sim import launcher
+
+    return launcher
 
 
 def check_worlds(spec: CampaignSpec) -> None:
@@ -33,26 +29,20 @@ def check_worlds(spec: CampaignSpec) -> None:
     and check the launcher can honour the spec's "established" thresholds."""
     from swarmd.supervisor.plan import configurations, world_overrides
 
+    from sim import launcher
+    from sim.config import WorldConfig
+
     est = spec.trial.established.model_dump()
-    try:
-        launcher = importlib.import_module("sim.launcher")
-        fixed = {"gap_max_rel_error": launcher.LINE_GAP, "spread_max_d1": launcher.LINE_SPREAD,
-                 "nn_max_rel_error": launcher.HYPERBALL_NN, "hold_s": launcher.ESTABLISH_HOLD_S}
-    except (ImportError, AttributeError):
-        fixed = ESTABLISHED_DEFAULTS
+    fixed = {"gap_max_rel_error": launcher.LINE_GAP, "spread_max_d1": launcher.LINE_SPREAD,
+             "nn_max_rel_error": launcher.HYPERBALL_NN, "hold_s": launcher.ESTABLISH_HOLD_S}
     if "established" not in _setup_fields():
         for name, value in est.items():
             if abs(value - fixed[name]) > 1e-12:
                 raise ConfigError(f"trial.established.{name}", value,
                                   f"the simulator's launcher fixes this at {fixed[name]:g}")
-
-    try:
-        config_mod = importlib.import_module("sim.config")
-    except ImportError:
-        return
     for config in configurations(spec):
         try:
-            config_mod.WorldConfig.model_validate(world_overrides(spec, config))
+            WorldConfig.model_validate(world_overrides(spec, config))
         except ConfigError as exc:
             raise ConfigError(f"world ({config.key}): {exc.field}", exc.value, exc.reason) from None
 
@@ -60,10 +50,9 @@ def check_worlds(spec: CampaignSpec) -> None:
 def _setup_fields() -> set[str]:
     import dataclasses
 
-    try:
-        return {f.name for f in dataclasses.fields(importlib.import_module("sim.launcher").TrialSetup)}
-    except (ImportError, AttributeError, TypeError):
-        return set()
+    from sim.launcher import TrialSetup
+
+    return {f.name for f in dataclasses.fields(TrialSetup)}
 
 
 #: outcome entries not stored in outcome_json (stored elsewhere, or not data)

@@ -20,7 +20,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from swarmd.errors import ConfigError
+from swarmd.errors import ConfigError, config_error
 from swarmd.keys import check_id
 from swarmd.zenoh_config import ZenohSettings
 
@@ -274,36 +274,10 @@ class CampaignSpec(_Model):
         return self.model_copy(update={"repetitions": n})
 
 
-def _dotted(loc: tuple, inner: ConfigError | None) -> str:
-    parts: list[str] = []
-    for p in loc:
-        if isinstance(p, int):
-            parts.append(f"[{p}]")
-        elif p:
-            parts.append(("." if parts else "") + str(p))
-    if inner is not None and inner.field and not (loc and inner.field == str(loc[-1])):
-        parts.append(inner.field if inner.field.startswith("[") else "." + inner.field)
-    text = "".join(parts).lstrip(".")
-    return text.replace("schema_", "schema") or "spec"
-
-
-def _error(exc: ValidationError) -> ConfigError:
-    err = exc.errors(include_url=False)[0]
-    loc = tuple(err.get("loc", ()))
-    inner = (err.get("ctx") or {}).get("error")
-    if isinstance(inner, ConfigError):
-        return ConfigError(_dotted(loc, inner), inner.value, inner.reason)
-    msg = err.get("msg", "invalid value")
-    if msg.startswith("Value error, "):
-        msg = msg[len("Value error, "):]
-    value = err.get("input")
-    if err.get("type") == "extra_forbidden":
-        msg = "unknown field"
-    elif err.get("type") == "missing":
-        msg, value = "required field is missing", None
-    # a union error names the member type in loc ("float", "literal['law']"): drop it
-    loc = tuple(p for p in loc if not (isinstance(p, str) and ("[" in p or p in ("float", "str", "int"))))
-    return ConfigError(_dotted(loc, None), value, msg)
+def _error(exc: ValidationError, data: Any) -> ConfigError:
+    err = config_error(exc, data)
+    field = err.field.replace("schema_", "schema")
+    return ConfigError(field if field != "config" else "spec", err.value, err.reason)
 
 
 def spec_from_dict(data: Any) -> CampaignSpec:
@@ -313,7 +287,7 @@ def spec_from_dict(data: Any) -> CampaignSpec:
     try:
         return CampaignSpec.model_validate(data)
     except ValidationError as exc:
-        raise _error(exc) from None
+        raise _error(exc, data) from None
 
 
 def load_spec(path: str | Path) -> CampaignSpec:

@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from drivers.base import Observation
+from swarmd.driver import Observation
 from swarmd.control import (
     ControlParams,
     Controller,

@@ -137,7 +137,7 @@ def test_controller_rejects_bad_arguments():
     with pytest.raises(ConfigError) as e:
         Controller({"mu1": 2}, EQ9)
     assert e.value.field == "params"
-    from drivers.base import Observation
+    from swarmd.driver import Observation
     import numpy as np
 
     ctrl = Controller(ControlParams(), EQ9)

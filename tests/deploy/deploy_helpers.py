@@ -19,23 +19,18 @@ ZENOH_DIR = REPO / "deploy" / "zenoh"
 
 
 def router_command() -> list[str]:
-    """`swarm router` once the lead registers the module in the dispatcher, else the module's own entry
-    (which runs the same dispatcher with "router" added)."""
-    from swarmd.cli import main as cli
-
+    """`swarm router` (the console script when installed, else `python -m swarmd.cli router`)."""
     swarm = Path(sys.executable).with_name("swarm")
-    if "router" in cli.COMMAND_MODULES and swarm.exists():
+    if swarm.exists():
         return [str(swarm), "router"]
-    return [sys.executable, "-m", "swarmd.cli.router"]
+    return [sys.executable, "-m", "swarmd.cli", "router"]
 
 
 def certs_command() -> list[str]:
-    from swarmd.cli import main as cli
-
     swarm = Path(sys.executable).with_name("swarm")
-    if "certs" in cli.COMMAND_MODULES and swarm.exists():
+    if swarm.exists():
         return [str(swarm), "certs"]
-    return [sys.executable, "-m", "swarmd.cli.certs"]
+    return [sys.executable, "-m", "swarmd.cli", "certs"]
 
 
 def rewrite(name: str, tmp_path: Path, port: int, replacements: dict[str, str] | None = None) -> Path:

@@ -23,7 +23,7 @@ def certs_subprocess(*args, check=True):
 
 
 def certs(*args, check=True):
-    """The same dispatcher in this process (the `swarm` parser with only `certs` registered): the CLI's
+    """The same dispatcher in this process (the `swarm` parser): the CLI's
     arguments, exit codes and messages without paying an interpreter start per call."""
     import contextlib
     import io
@@ -31,16 +31,11 @@ def certs(*args, check=True):
     from swarmd.cli import main as cli
 
     out, err = io.StringIO(), io.StringIO()
-    saved = cli.COMMAND_MODULES
-    cli.COMMAND_MODULES = ("certs",)
-    try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            try:
-                rc = cli.main(["certs", *args])
-            except SystemExit as exc:  # argparse errors
-                rc = exc.code
-    finally:
-        cli.COMMAND_MODULES = saved
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            rc = cli.main(["certs", *args])
+        except SystemExit as exc:  # argparse errors
+            rc = exc.code
     proc = subprocess.CompletedProcess(["swarm", "certs", *args], rc, out.getvalue(), err.getvalue())
     if check:
         assert rc == 0, proc.stderr

@@ -75,14 +75,10 @@ def test_port_already_in_use_is_a_clear_error(start_router):
     ],
 )
 def test_bad_arguments_name_the_field(args, field, capsys):
-    # in process: the `swarm` dispatcher with only `router` registered (an argument error never opens a session)
+    # in process: the `swarm` dispatcher (an argument error never opens a session)
     from swarmd.cli import main as cli
 
-    saved, cli.COMMAND_MODULES = cli.COMMAND_MODULES, ("router",)
-    try:
-        rc = cli.main(["router", *args])
-    finally:
-        cli.COMMAND_MODULES = saved
+    rc = cli.main(["router", *args])
     assert rc == 2
     assert field in capsys.readouterr().err
 

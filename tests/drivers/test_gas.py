@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from drivers.base import DriverFault
+from swarmd.driver import DriverFault
 from drivers_wait import wait_for
 from drivers.gas import calibration, protocol, sensors
 from drivers.gas.bridge import Channel, GasBridge

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from drivers.base import Command, STOP
+from swarmd.driver import Command, STOP
 from drivers.hardware import HardwareDriver, validate_config
 from drivers.pose import PoseEstimator, compose, inverse
 from drivers.wind import SerialAnemometer, mwv_to_world, parse_mwv

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from drivers.base import DriverFault
+from swarmd.driver import DriverFault
 from drivers.roomba import oi
 from drivers.roomba.base import RoombaBase
 from drivers.roomba.odometry import EncoderOdometry, Geometry, wheel_speeds, wrap_delta

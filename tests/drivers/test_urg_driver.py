@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import serial
 
-from drivers.base import DriverFault
+from swarmd.driver import DriverFault
 from drivers.urg import scip
 from drivers.urg.ranger import UrgRanger
 from sim.emulators.urg import UrgEmulator

@@ -12,7 +12,7 @@ from sim.emulators.realtime import RealtimeLoop
 from sim.emulators.roomba import RoombaEmulator
 from sim.emulators.urg import UrgEmulator
 from sim.world import World
-from swarmd.cli import probe
+from swarmd.cli import main as probe  # probe.main(["probe", ...]) is `swarm probe ...`
 
 
 @pytest.fixture

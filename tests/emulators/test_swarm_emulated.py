@@ -43,7 +43,7 @@ def swarm(tmp_path):
         path = tmp_path / f"{rid}.toml"
         path.write_text(toml_text(cfg))
         log = open(tmp_path / f"{rid}.log", "wb")
-        procs.append(subprocess.Popen([sys.executable, "-m", "swarmd.agent_main", "--config", str(path)],
+        procs.append(subprocess.Popen([sys.executable, "-m", "swarmd.cli.agent_main", "--config", str(path)],
                                       stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL))
     yield world, ems, procs, tmp_path
     for p in procs:

@@ -3,7 +3,7 @@
 `RobotLan` builds host namespaces joined by veth pairs to a bridge living in a namespace of its
 own, so cutting a host's link is `ip link set vbN down` on the bridge side, the way a robot drives
 out of Wi-Fi range: the host keeps its address and its local links, it just hears nobody.
-`AgentProcess` runs `python -m swarmd.agent_main` inside a namespace and stamps every log line
+`AgentProcess` runs `python -m swarmd.cli.agent_main` inside a namespace and stamps every log line
 with the (system-wide) monotonic clock when it arrives, so the test can time peer_lost/peer_joined.
 Nothing is left behind: every process is stopped and every namespace (with its veth ends) deleted.
 """
@@ -151,7 +151,7 @@ class AgentProcess:
         self.log_path = log_path
         self.started = time.monotonic()
         self.proc = subprocess.Popen(
-            ["ip", "netns", "exec", ns, sys.executable, "-m", "swarmd.agent_main", "--config", str(config)],
+            ["ip", "netns", "exec", ns, sys.executable, "-m", "swarmd.cli.agent_main", "--config", str(config)],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
             cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, preexec_fn=_die_with_parent)
         self.lines: list[tuple[float, str]] = []

@@ -2,7 +2,7 @@
 
 Three "robot laptops" are network namespaces on a veth bridge (agent_hosts.RobotLan): r00 on
 host 1, r01 on host 2, r02 and r03 on host 3 (two robots, so the far host is not a lone robot that
-just holds). Every agent is `python -m swarmd.agent_main` on the real hardware driver (Roomba OI,
+just holds). Every agent is `python -m swarmd.cli.agent_main` on the real hardware driver (Roomba OI,
 URG SCIP 2.0, gas bridge) talking to pty emulators of one sim World stepped in real time in the
 test process; the pty paths are files, so the agents reach them from inside their namespaces.
 Wind is fixed in each agent's config (1 m/s along +x): no wind traffic crosses the cut link.
@@ -155,7 +155,7 @@ def lan():
 def _router(lan: RobotLan, tmp_path: Path) -> subprocess.Popen:
     """`swarm router` (its module entry) on host 1 from the shipped router.json5."""
     cfg = zenoh_config_copy(tmp_path, "router.json5", {"tcp/0.0.0.0:7447": f"tcp/{lan.addr(1)}:7447"})
-    proc = subprocess.Popen(["ip", "netns", "exec", lan.ns(1), sys.executable, "-m", "swarmd.cli.router",
+    proc = subprocess.Popen(["ip", "netns", "exec", lan.ns(1), sys.executable, "-m", "swarmd.cli", "router",
                              "--config", str(cfg)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)})
     deadline = time.monotonic() + 20

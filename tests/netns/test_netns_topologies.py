@@ -199,7 +199,7 @@ def test_peer_multicast_topology(lan, tmp_path):
 def test_router_topology(lan, tmp_path):
     # the router runs on host 1 (`swarm router` via its module entry), robots r2/r3 and a watcher r1 are clients
     router_cfg = _config_copy(tmp_path, "router.json5", {"tcp/0.0.0.0:7447": f"tcp/{lan.addr(1)}:7447"})
-    router = subprocess.Popen(["ip", "netns", "exec", lan.hosts[0], sys.executable, "-m", "swarmd.cli.router",
+    router = subprocess.Popen(["ip", "netns", "exec", lan.hosts[0], sys.executable, "-m", "swarmd.cli", "router",
                                "--config", str(router_cfg)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
     try:

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from drivers.base import Command, Driver, Observation
+from swarmd.driver import Command, Driver, Observation
 from swarmd.agent import Agent
 from swarmd.bus import open_session
 from swarmd.config import load_config_dict
@@ -77,7 +77,7 @@ class FailingActBody(HangingBody):
     """act() raises like a serial port unplugged in the middle of a write."""
 
     def act(self, cmd):
-        from drivers.base import DriverFault
+        from swarmd.driver import DriverFault
 
         raise DriverFault("serial:roomba", "write failed: unplugged?")
 

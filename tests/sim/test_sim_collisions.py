@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from drivers.base import Command
+from swarmd.driver import Command
 from sim.world import World
 from swarmd.errors import ConfigError
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from drivers.base import Command, Observation
+from swarmd.driver import Command, Observation
 from sim.world import World
 from swarmd.errors import ConfigError
 

@@ -46,7 +46,7 @@ trajectory_stride = 2
 
 def _cli(*args, **kw):
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    return subprocess.run([sys.executable, "-m", "swarmd.cli.trials", *args], cwd=REPO, env=env,
+    return subprocess.run([sys.executable, "-m", "swarmd.cli", "trials", *args], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=600, **kw)
 
 
@@ -94,7 +94,7 @@ def test_sigkill_mid_campaign_then_resume(tmp_path):
     spec.write_text(SPEC.format(reps=5))  # 10 trials
     db = tmp_path / "results.sqlite"
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    proc = subprocess.Popen([sys.executable, "-m", "swarmd.cli.trials", "run", str(spec), "--db", str(db),
+    proc = subprocess.Popen([sys.executable, "-m", "swarmd.cli", "trials", "run", str(spec), "--db", str(db),
                              "--no-progress"], cwd=REPO, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     done = 0

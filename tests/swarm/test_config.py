@@ -43,7 +43,7 @@ def test_defaults_are_valid():
 def test_swarmd_cli_names_the_field(tmp_path):
     bad = tmp_path / "robot.toml"
     bad.write_text('robot_id = "r01"\n[control]\nd2_factor = 3.0\n')
-    r = subprocess.run([sys.executable, "-m", "swarmd.agent_main", "--config", str(bad)],
+    r = subprocess.run([sys.executable, "-m", "swarmd.cli.agent_main", "--config", str(bad)],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
@@ -53,7 +53,7 @@ def test_swarmd_cli_names_the_field(tmp_path):
 def test_check_mode_accepts_good_config(tmp_path):
     good = tmp_path / "robot.toml"
     good.write_text('robot_id = "r01"\nswarm_id = "lab"\n[driver]\nkind = "sim"\n')
-    r = subprocess.run([sys.executable, "-m", "swarmd.agent_main", "--config", str(good), "--check"],
+    r = subprocess.run([sys.executable, "-m", "swarmd.cli.agent_main", "--config", str(good), "--check"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert load_config(good).robot_id == "r01"

@@ -19,6 +19,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
 
+    import drivers  # noqa: F401  (adds the driver kinds to the core's table)
     from swarmd.agent import Agent
     from swarmd.config import load_config
 

@@ -1,4 +1,5 @@
-"""The one Driver interface every body implements (hardware, lockstep sim, emulated devices).
+"""The one Driver interface every body implements (hardware, lockstep sim, emulated devices),
+the types that cross it (Observation, Command, DriverFault), and the table of driver kinds.
 
 The driver owns time: `observe()` blocks until the next observation is due (a control period on
 hardware, the next tick in lockstep) and returns it. The agent then computes a command and calls
@@ -12,20 +13,14 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass, field
+from typing import Any, Callable
 
 import numpy as np
 
+from swarmd.errors import ConfigError, DriverFault
 
-class DriverFault(Exception):
-    """A fault in the body (serial error, bump, cliff, stale sensor...). The agent stops the wheels.
-
-    `cause` is a short machine-readable name used in events and drop counters.
-    """
-
-    def __init__(self, cause: str, detail: str = ""):
-        self.cause = cause
-        self.detail = detail
-        super().__init__(f"{cause}: {detail}" if detail else cause)
+__all__ = ["STOP", "Command", "Driver", "DriverFault", "DriverKind", "Observation", "driver_kind",
+           "kinds", "make_driver", "register_kind", "validate_driver_table"]
 
 
 @dataclass
@@ -86,3 +81,60 @@ class Driver(abc.ABC):
     def close(self) -> None:
         """Stop and release the body. Idempotent."""
         self.stop()
+
+
+# ---------------------------------------------------------------------------- the kinds table
+# python-can style: the core keeps a table of driver kinds by name; the `drivers` package adds
+# its kinds to it when imported (drivers/registry.py). The core never imports a driver itself,
+# so layers point one way: whoever builds an agent (the swarmd daemon, the sim launcher) imports
+# `drivers` first.
+
+
+@dataclass(frozen=True)
+class DriverKind:
+    """One entry of the table: how to check a [driver] table and how to build the driver."""
+
+    name: str
+    #: validate(table) -> None; raises ConfigError naming the dotted field (driver.<...>)
+    validate: Callable[[dict], Any]
+    #: build(table, session, swarm_id, robot_id, drops) -> Driver (not opened)
+    build: Callable[..., Driver]
+    #: the files the table names (for `swarmd --check`): table -> [(field, path), ...]
+    files: Callable[[dict], list[tuple[str, str]]] = lambda table: []
+
+
+_KINDS: dict[str, DriverKind] = {}
+
+
+def register_kind(kind: DriverKind) -> None:
+    """Add (or replace) a driver kind in the table."""
+    _KINDS[kind.name] = kind
+
+
+def kinds() -> tuple[str, ...]:
+    """The registered kind names, sorted."""
+    return tuple(sorted(_KINDS))
+
+
+def driver_kind(table: Any) -> DriverKind:
+    """The table's kind entry; a ConfigError naming driver.kind when it is unknown."""
+    if not isinstance(table, dict):
+        raise ConfigError("driver", table, "must be a table with a 'kind'")
+    name = table.get("kind")
+    if not _KINDS:
+        raise ConfigError("driver.kind", name, "no driver kinds are registered (import the drivers package first)")
+    if name not in _KINDS:
+        raise ConfigError("driver.kind", name, f"must be one of {', '.join(kinds())}")
+    return _KINDS[name]
+
+
+def validate_driver_table(table: Any) -> None:
+    """Check a [driver] table against its kind; raises ConfigError naming the field."""
+    driver_kind(table).validate(table)
+
+
+def make_driver(table: dict, session, swarm_id: str, robot_id: str, drops=None) -> Driver:
+    """Build (not open) the driver a validated [driver] table names."""
+    kind = driver_kind(table)
+    kind.validate(table)
+    return kind.build(table, session, swarm_id, robot_id, drops)
