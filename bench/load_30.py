@@ -27,7 +27,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sample-s", type=float, default=30.0)
     args = ap.parse_args(argv)
 
-    from sim.launcher import SimSwarm, TrialSetup
+    from sim.processes import SimSwarm
+    from sim.trial import TrialSetup
 
     tick_wall: list[float] = []
     samples: list[dict] = []

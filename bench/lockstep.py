@@ -85,7 +85,8 @@ def rss_mb(pid: int) -> float:
 
 
 def swarm_speed(n: int, seconds: float) -> dict:
-    from sim.launcher import SimSwarm, TrialSetup
+    from sim.processes import SimSwarm
+    from sim.trial import TrialSetup
 
     t0 = time.monotonic()
     with SimSwarm(n, {"wind": {"speed_mps": 5.0}}, seed=1) as swarm:

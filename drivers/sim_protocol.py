@@ -23,11 +23,34 @@ from swarmd.messages import field_bool, field_int, field_num, field_robot, field
 MAX_BEAMS = 4096
 
 
-def encode_obs(obs: Observation) -> bytes:
-    ranges = np.asarray(obs.ranges, dtype="<f4").reshape(-1)
-    angles = np.asarray(obs.range_angles, dtype=float).reshape(-1)
+def wire_beams(angles) -> tuple[float, float]:
+    """(angle_min, angle_step) of a scan's beam angles, as the observation carries them."""
+    angles = np.asarray(angles, dtype=float).reshape(-1)
     angle_min = float(angles[0]) if angles.size else 0.0
     angle_step = float((angles[-1] - angles[0]) / (angles.size - 1)) if angles.size > 1 else 0.0
+    return angle_min, angle_step
+
+
+def beam_angles(angle_min: float, angle_step: float, beams: int) -> np.ndarray:
+    """The beam angles a robot reconstructs from (angle_min, angle_step) and the beam count."""
+    return angle_min + angle_step * np.arange(beams)
+
+
+def received_angles(angles) -> np.ndarray:
+    """The beam angles a robot holds after the wire: what the batch engine hands the brain, so
+    that it sees exactly what an agent behind the lockstep protocol sees."""
+    angles = np.asarray(angles, dtype=float).reshape(-1)
+    return beam_angles(*wire_beams(angles), angles.size)
+
+
+def received_ranges(ranges) -> np.ndarray:
+    """Ranges after the wire's float32 (the world already reports float32 values: unchanged)."""
+    return np.asarray(ranges, dtype="<f4").astype(float)
+
+
+def encode_obs(obs: Observation) -> bytes:
+    ranges = np.asarray(obs.ranges, dtype="<f4").reshape(-1)
+    angle_min, angle_step = wire_beams(obs.range_angles)
     body = {
         "tick": int(obs.tick),
         "t": float(obs.t),
@@ -66,7 +89,7 @@ def decode_obs(payload: bytes) -> Observation:
         gas=field_num(d, "gas"),
         detection=field_bool(d, "detection"),
         ranges=ranges,
-        range_angles=angle_min + angle_step * np.arange(ranges.size),
+        range_angles=beam_angles(angle_min, angle_step, ranges.size),
         faults=tuple(faults),
         tick=field_int(d, "tick", lo=0),
         swarm_size=field_int(d, "swarm_size", lo=0),
@@ -85,4 +108,5 @@ def decode_cmd(payload: bytes) -> tuple[str, int, Command]:
     return field_robot(d), field_int(d, "tick", lo=0), Command(field_num(d, "lin"), field_num(d, "ang"))
 
 
-__all__ = ["decode_cmd", "decode_obs", "encode_cmd", "encode_obs"]
+__all__ = ["beam_angles", "decode_cmd", "decode_obs", "encode_cmd", "encode_obs", "received_angles",
+           "received_ranges", "wire_beams"]

@@ -25,9 +25,9 @@ def limit_speeds(v, omega, v_cmd, omega_cmd, dt, v_max, omega_max, a_max, alpha_
 
 
 def integrate(poses: np.ndarray, v, omega, dt: float) -> np.ndarray:
-    """(N, 3) poses after driving each robot at constant (v, omega) for dt (exact arc)."""
+    """(..., 3) poses after driving each robot at constant (v, omega) (...) for dt (exact arc)."""
     poses = np.atleast_2d(poses)
-    x, y, th = poses[:, 0], poses[:, 1], poses[:, 2]
+    x, y, th = poses[..., 0], poses[..., 1], poses[..., 2]
     v = np.asarray(v, dtype=float)
     omega = np.asarray(omega, dtype=float)
     dth = omega * dt
@@ -37,4 +37,4 @@ def integrate(poses: np.ndarray, v, omega, dt: float) -> np.ndarray:
     # arc: x += v/w (sin th1 - sin th), y -= v/w (cos th1 - cos th); straight-line limit otherwise
     dx = np.where(straight, v * dt * np.cos(th + 0.5 * dth), v / safe_w * (np.sin(th1) - np.sin(th)))
     dy = np.where(straight, v * dt * np.sin(th + 0.5 * dth), -v / safe_w * (np.cos(th1) - np.cos(th)))
-    return np.stack([x + dx, y + dy, wrap_angle(th1)], axis=1)
+    return np.stack([x + dx, y + dy, wrap_angle(th1)], axis=-1)

@@ -10,12 +10,11 @@
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
-TRAJECTORY_HEADER = "tick,t_s,robot,x_m,y_m,theta_rad,v_cmd_mps,omega_cmd_rps,gas,detection"
+from swarmd.trajectory import TRAJECTORY_HEADER
 
 
 def write_trajectory(path: Path, rows) -> None:
@@ -41,8 +40,11 @@ def summary_of(outcome: dict, seed: int) -> dict:
         "formation": outcome["formation"],
         "wind": outcome["wind"],
         "d1_m": outcome["d1_m"],
-        "formation_error": outcome["formation_error"]["error"] if outcome["formation_error"] else None,
-        "formation_metrics": outcome["formation_error"],
+        "engine": outcome.get("engine", "processes"),
+        "formation_error": outcome["formation_metric"]["error"] if outcome.get("formation_metric") else None,
+        "formation_metrics": outcome.get("formation_metric"),
+        "formation_metric_label": outcome.get("formation_metric_label"),
+        "line_metrics": outcome["formation_error"],
         "formation_error_series": [[t, e] for t, e in outcome["formation_error_series"]],
         "time_to_formation_s": outcome["time_to_formation_s"],
         "first_detection": outcome["first_detection"],
@@ -59,18 +61,17 @@ def summary_of(outcome: dict, seed: int) -> dict:
     }
 
 
-def links_of(positions: np.ndarray, delta_d: float) -> list[tuple[int, int]]:
+def links_of(positions, delta_d: float) -> list[tuple[int, int]]:
     """Pairs of robots within Delta_d of each other (the neighbour links drawn in Fig 16)."""
-    n = len(positions)
-    out = []
-    for i in range(n):
-        for j in range(i + 1, n):
-            if math.dist(positions[i][:2], positions[j][:2]) <= delta_d:
-                out.append((i, j))
-    return out
+    from sim.spatial import close_pairs
+
+    pos = np.asarray(positions, dtype=float).reshape(-1, np.shape(positions)[-1] if len(positions) else 2)[:, :2]
+    i, j = close_pairs(pos, None, delta_d)
+    return list(zip(i.tolist(), j.tolist()))
 
 
-def plot_formation_error(path: Path, series, t_formation) -> None:
+def plot_formation_error(path: Path, series, t_formation,
+                         label: str = "formation error (spread/D1 + gap error)") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -85,7 +86,7 @@ def plot_formation_error(path: Path, series, t_formation) -> None:
         ax.axvline(t_formation, color="g", ls="--", label=f"established at {t_formation:.1f} s")
         ax.legend()
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("formation error (spread/D1 + gap error)")
+    ax.set_ylabel(label)
     ax.set_yscale("log")
     ax.set_ylim(bottom=floor)
     ax.grid(alpha=0.3)

@@ -5,6 +5,8 @@ between neighbours. Matplotlib with the Agg backend; snapshots are PNG, animatio
 
 from __future__ import annotations
 
+import math
+
 from pathlib import Path
 
 import matplotlib
@@ -110,10 +112,25 @@ def draw_snapshot(ax, world, links=None, show_plume: bool = True, title: str | N
     ax.set_xlim(0, world.arena.width)
     ax.set_ylim(0, world.arena.height)
     ax.set_aspect("equal")
-    ax.set_xlabel("x (m), downwind")
-    ax.set_ylabel("y (m), cross-wind")
+    xlabel, ylabel = axis_labels(float(world.cfg.wind.direction_rad))
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     ax.set_title(title if title is not None else f"t = {world.t:.1f} s")
     return ax
+
+
+def axis_labels(wind_direction_rad: float) -> tuple[str, str]:
+    """World-axis labels that say which axis is downwind when the wind runs along one of them."""
+    d = math.remainder(wind_direction_rad, 2 * math.pi)
+    if abs(d) < 1e-9:
+        return "x (m), downwind", "y (m), cross-wind"
+    if abs(abs(d) - math.pi) < 1e-9:
+        return "x (m), upwind", "y (m), cross-wind"
+    if abs(d - math.pi / 2) < 1e-9:
+        return "x (m), cross-wind", "y (m), downwind"
+    if abs(d + math.pi / 2) < 1e-9:
+        return "x (m), cross-wind", "y (m), upwind"
+    return "x (m)", f"y (m); wind towards {math.degrees(d):.0f} deg from +x"
 
 
 def _figure(world):

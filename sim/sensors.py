@@ -1,8 +1,9 @@
-"""Simulated sensors: gas (first-order response, noise, hysteresis), laser (URG-04LX geometry),
-anemometer and pose.
+"""Simulated sensors for a batch of trials x robots: gas (first-order response, noise,
+hysteresis), laser (URG-04LX geometry), anemometer and pose.
 
-The sensors draw no random numbers themselves: the world hands them standard-normal draws taken
-from each robot's own stream, so a robot's readings never depend on how many other robots exist.
+The sensors draw no random numbers themselves: the world hands them standard-normal draws from
+its counter-based noise (sim/noise.py), one stream per sensor, so a robot's readings never depend
+on how many other robots exist. Arrays are (B, N) or (B, N, k): B trials of N robots.
 """
 
 from __future__ import annotations
@@ -11,11 +12,11 @@ import math
 
 import numpy as np
 
-from sim.arena import Arena, cast_discs
+from sim.raycast import cast_discs, cast_segments
 
 
 class GasSensors:
-    """First-order gas sensors, one per robot (arrays indexed like the world's sorted robot ids).
+    """First-order gas sensors, one per robot, arrays (B, N) indexed like the world's robots.
 
     The sensing element follows dy/dt = (c - y) / tau, stepped exactly for a reading c held over
     dt: y <- y + (1 - exp(-dt/tau)) (c - y). The reported value is y plus Gaussian noise.
@@ -23,32 +24,46 @@ class GasSensors:
     `release_level` (< threshold): a hysteresis band, so noise near the threshold does not chatter.
     """
 
-    def __init__(self, tau_s: float, noise_std: float, threshold: float, release_level: float):
+    def __init__(self, tau_s: float, noise_std: float, threshold: float, release_level: float, trials: int = 1):
         self.tau = float(tau_s)
         self.noise_std = float(noise_std)
         self.on = float(threshold)
         self.off = float(release_level)
-        self.level = np.zeros(0)  # filtered element response (g/m^3)
-        self.reading = np.zeros(0)  # reported value (level + noise)
-        self.detected = np.zeros(0, dtype=bool)
+        self.level = np.zeros((trials, 0))  # filtered element response (g/m^3)
+        self.reading = np.zeros((trials, 0))  # reported value (level + noise)
+        self.detected = np.zeros((trials, 0), dtype=bool)
 
     def insert(self, i: int) -> None:
-        """A new sensor at index i, in clean air."""
-        self.level = np.insert(self.level, i, 0.0)
-        self.reading = np.insert(self.reading, i, 0.0)
-        self.detected = np.insert(self.detected, i, False)
+        """A new sensor at robot index i, in clean air (every trial)."""
+        self.level = np.insert(self.level, i, 0.0, axis=1)
+        self.reading = np.insert(self.reading, i, 0.0, axis=1)
+        self.detected = np.insert(self.detected, i, False, axis=1)
 
     def remove(self, i: int) -> None:
-        self.level = np.delete(self.level, i)
-        self.reading = np.delete(self.reading, i)
-        self.detected = np.delete(self.detected, i)
+        self.level = np.delete(self.level, i, axis=1)
+        self.reading = np.delete(self.reading, i, axis=1)
+        self.detected = np.delete(self.detected, i, axis=1)
 
-    def update(self, c: np.ndarray, dt: float, normals: np.ndarray) -> None:
-        """Advance every element by dt under the instantaneous concentrations c (N,)."""
+    def select(self, trials) -> None:
+        """Keep only the given trials (an index or boolean mask over the leading axis)."""
+        self.level, self.reading, self.detected = self.level[trials], self.reading[trials], self.detected[trials]
+
+    def update(self, c: np.ndarray, dt: float, normals: np.ndarray | None) -> None:
+        """Advance every element by dt under the instantaneous concentrations c (B, N)."""
         alpha = 1.0 if self.tau == 0 else 1.0 - math.exp(-dt / self.tau)
         self.level = self.level + alpha * (np.asarray(c, float) - self.level)
-        self.reading = self.level + self.noise_std * np.asarray(normals, float)
+        self.reading = self.level if normals is None else self.level + self.noise_std * normals
         self.detected = np.where(self.detected, self.reading >= self.off, self.reading > self.on)
+
+
+def beam_angles(beams: int, fov_rad: float) -> tuple[np.ndarray, float, float]:
+    """(angles (M,), angle_min, angle_step): `beams` rays over `fov_rad` centred on the heading,
+    beam i at angle_min + i * angle_step (the form the lockstep wire carries them in)."""
+    if beams <= 1:
+        return np.zeros(1), 0.0, 0.0
+    angle_min = -fov_rad / 2
+    step = fov_rad / (beams - 1)
+    return angle_min + step * np.arange(beams), angle_min, step
 
 
 class Laser:
@@ -56,12 +71,13 @@ class Laser:
 
     The URG-04LX defaults (683 beams, 240 degrees, 0.02-5.6 m) come from sim.config. Readings
     below range_min or beyond range_max are "no return" (np.inf), as the URG-04LX reports them as
-    errors. Rays hit walls, obstacle polygons, occupied map cells and the discs of other robots.
+    errors. Rays hit walls, obstacle polygons, occupied map cells and the discs of other robots of
+    the same trial. Ranges are reported at float32 precision (what the lockstep wire carries).
     """
 
     def __init__(self, beams: int, fov_rad: float, range_min_m: float, range_max_m: float,
                  noise_std_m: float = 0.0):
-        self.angles = np.linspace(-fov_rad / 2, fov_rad / 2, beams) if beams > 1 else np.zeros(1)
+        self.angles, self.angle_min, self.angle_step = beam_angles(beams, fov_rad)
         self.range_min = float(range_min_m)
         self.range_max = float(range_max_m)
         self.noise_std = float(noise_std_m)
@@ -70,40 +86,42 @@ class Laser:
     def from_config(cls, cfg) -> "Laser":
         return cls(cfg.beams, cfg.fov_rad, cfg.range_min_m, cfg.range_max_m, cfg.noise_std_m)
 
-    def scan(self, arena: Arena, poses: np.ndarray, radius: float, i: int,
-             normals: np.ndarray | None = None) -> np.ndarray:
-        """(M,) ranges for robot i among all robots `poses` (N, 3); normals (M,) for the noise."""
-        x, y, th = poses[i]
-        origin = np.array([x, y])
-        world_angles = th + self.angles
-        r = arena.cast(origin, world_angles, self.range_max)
-        others = np.delete(poses[:, :2], i, axis=0)
-        if len(others):
-            near = ((others - origin) ** 2).sum(1) <= (self.range_max + radius) ** 2
-            if near.any():
-                r = np.minimum(r, cast_discs(origin, world_angles, others[near], radius))
+    def scan_all(self, arena, poses: np.ndarray, radius: float, reach: float | None = None,
+                 normals: np.ndarray | None = None) -> np.ndarray:
+        """(B, N, M) ranges of every robot of every trial; poses (B, N, 3).
+
+        `reach` (<= range_max) stops the rays early: beyond it every beam reads "no return". The
+        batch engine uses it when the brain ignores anything farther (docs/world.md)."""
+        from sim.spatial import close_pairs, directed
+
+        b, n = poses.shape[:2]
+        m = len(self.angles)
+        reach = self.range_max if reach is None else min(float(reach), self.range_max)
+        flat = poses.reshape(-1, 3)
+        origins, headings = flat[:, :2], flat[:, 2]
+        out = np.full((b * n, m), np.inf)
+        cast_segments(arena.segments, origins, headings, self.angles, reach, out)
+        groups = np.repeat(np.arange(b), n)
+        i, j = close_pairs(origins, groups, reach + radius)
+        owner, target = directed(i, j)
+        cast_discs(origins, headings, self.angles, origins, owner, target, radius, reach, out)
         if self.noise_std > 0 and normals is not None:
-            r = r + self.noise_std * normals
-        return np.where((r >= self.range_min) & (r <= self.range_max), r, np.inf)
+            out = out + self.noise_std * normals.reshape(b * n, m)
+        out = np.where((out >= self.range_min) & (out <= self.range_max), out, np.inf)
+        return out.astype(np.float32).astype(np.float64).reshape(b, n, m)
 
 
-class Anemometer:
+def anemometer(wind: np.ndarray, noise_std_mps: float, normals: np.ndarray | None) -> np.ndarray:
     """Wind vector at the robot (world frame) plus independent Gaussian noise per component."""
-
-    def __init__(self, noise_std_mps: float):
-        self.noise_std = float(noise_std_mps)
-
-    def read(self, wind: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        return np.asarray(wind, float) + self.noise_std * np.asarray(normals, float)
+    if noise_std_mps <= 0 or normals is None:
+        return np.asarray(wind, float).copy()
+    return np.asarray(wind, float) + noise_std_mps * np.asarray(normals, float)
 
 
-class PoseSensor:
-    """True pose plus optional Gaussian noise (position m, heading rad)."""
-
-    def __init__(self, noise_std_m: float, noise_std_rad: float):
-        self.std = np.array([noise_std_m, noise_std_m, noise_std_rad], dtype=float)
-
-    def read(self, poses: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        noisy = np.asarray(poses, float) + self.std * np.asarray(normals, float)
-        noisy[..., 2] = (noisy[..., 2] + np.pi) % (2 * np.pi) - np.pi
-        return noisy
+def pose_reading(poses: np.ndarray, std_m: float, std_rad: float, normals: np.ndarray | None) -> np.ndarray:
+    """True pose plus optional Gaussian noise (position m, heading rad), heading wrapped."""
+    if (std_m <= 0 and std_rad <= 0) or normals is None:
+        return np.asarray(poses, float).copy()
+    noisy = np.asarray(poses, float) + np.array([std_m, std_m, std_rad]) * np.asarray(normals, float)
+    noisy[..., 2] = (noisy[..., 2] + np.pi) % (2 * np.pi) - np.pi
+    return noisy

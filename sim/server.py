@@ -161,8 +161,7 @@ class SimServer:
         with self._cond:
             self._cmds = {}
             self._waiting_tick = w.tick
-        for r in robots:
-            obs = w.observe(r)
+        for r, obs in w.observe_all().items():
             if observations is not None:
                 observations[r] = obs
             self._obs_pub(r).put(encode_obs(obs))

@@ -4,7 +4,8 @@
     ├── ConfigError             the local side: a bad config value, CLI argument or file
     ├── RemoteProtocolError     a peer or device broke its protocol (a frame, a reply)
     │   └── BadMessage          a received Zenoh message that is not valid (counted, dropped)
-    └── DriverFault             a fault in the robot's body (serial error, bump, stale sensor)
+    ├── DriverFault             a fault in the robot's body (serial error, bump, stale sensor)
+    └── StopCampaign            the operator asked to stop a campaign (trials not done stay pending)
 
 Errors that come from the local side are kept apart from errors caused by a peer or a device
 (after h11's LocalProtocolError / RemoteProtocolError split).
@@ -52,6 +53,10 @@ class DriverFault(SwarmdError):
         self.cause = cause
         self.detail = detail
         super().__init__(f"{cause}: {detail}" if detail else cause)
+
+
+class StopCampaign(SwarmdError):
+    """The operator asked to stop; trials not done stay pending for `swarm trials resume`."""
 
 
 # ---------------------------------------------------------------------------- pydantic -> ConfigError

@@ -12,6 +12,8 @@ import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from swarmd.errors import ConfigError
 
 LAW_SCHEMA = "swarmd.spacing-law/1"
@@ -30,12 +32,15 @@ class SpacingLaw:
     mse_m2: float | None = None
     meta: dict = field(default_factory=dict)
 
-    def d1(self, wind_speed_mps: float) -> float:
-        """Desired neighbour spacing D1 (m) for a wind speed U (m/s): eqs 9 and 14."""
-        u = float(wind_speed_mps)
-        if not math.isfinite(u) or u < 0:
+    def d1(self, wind_speed_mps):
+        """Desired neighbour spacing D1 (m) for a wind speed U (m/s), or an array of speeds:
+        eqs 9 and 14. One numpy expression for both, so a robot's D1 is the same bits whether
+        its brain runs alone (the agent) or in a batch."""
+        u = np.asarray(wind_speed_mps, dtype=float)
+        if not np.all(np.isfinite(u)) or np.any(u < 0):
             raise ConfigError("wind_speed_mps", wind_speed_mps, "must be a finite number >= 0")
-        return self.a * math.exp(-self.b * u) + self.c * u + self.d
+        d1 = self.a * np.exp(-self.b * u) + self.c * u + self.d
+        return float(d1) if d1.ndim == 0 else d1
 
     def range_m(self) -> tuple[float, float]:
         """(min, max) of D1 over the fitted wind range, sampled finely."""

@@ -1,23 +1,24 @@
 """`swarm optimize | coverage | fit-law | plot coverage`: the formation science of paper section 2.
 
-Every argument is parsed here (not by argparse types) so that a bad value ends with one line
-naming the argument and the value: ConfigError('--wind', '-1', 'must be > 0').
+Every argument is parsed with the shared value parsers of swarmd/cli/args.py, so that a bad value
+ends with one line naming the argument and the value: ConfigError('--wind', '-1', 'must be > 0').
 The JSON printed with --json is a stable contract (see docs/science.md).
 """
 
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 from pathlib import Path
 
+from swarmd.cli.args import (direction, parse_count, parse_list, parse_pair, parse_positive, parse_region,
+                             parse_stability_arg)
 from swarmd.errors import ConfigError
 from swarmd.law import EQ9, SpacingLaw
 from swarmd.science.coverage import (DEFAULT_CELL_M, DEFAULT_K_M3PG, DEFAULT_Q_GPS, DEFAULT_REGION_M,
                                      DEFAULT_S_TH, CoverageModel)
-from swarmd.science.dispersion import STABILITY_CLASSES, parse_stability
+from swarmd.science.dispersion import STABILITY_CLASSES
 
 DEFAULT_STABILITY = "E-F"
 
@@ -25,70 +26,6 @@ DEFAULT_STABILITY = "E-F"
 _MODEL_FIELD_TO_ARG = {"wind_mps": "--wind", "stability": "--stability", "k": "--k", "q_gps": "--q",
                        "s_th": "--sth", "cell_m": "--cell", "region_m": "--region",
                        "wind_dir_rad": "--wind-dir", "positions": "--positions"}
-
-
-# --- argument parsing --------------------------------------------------------------------------
-def parse_positive(name: str, raw) -> float:
-    """A finite number > 0, or ConfigError naming the argument."""
-    try:
-        v = float(raw)
-    except (TypeError, ValueError):
-        raise ConfigError(name, raw, "must be a number") from None
-    if not math.isfinite(v) or v <= 0:
-        raise ConfigError(name, raw, "must be a finite number > 0")
-    return v
-
-
-def parse_count(name: str, raw, minimum: int = 1) -> int:
-    try:
-        v = int(str(raw).strip())
-    except (TypeError, ValueError):
-        raise ConfigError(name, raw, f"must be an integer >= {minimum}") from None
-    if v < minimum:
-        raise ConfigError(name, raw, f"must be an integer >= {minimum}")
-    return v
-
-
-def parse_pair(name: str, raw) -> tuple[float, float]:
-    """'X,Y' -> (x, y), both finite."""
-    parts = str(raw).split(",")
-    if len(parts) != 2:
-        raise ConfigError(name, raw, "must be two numbers separated by a comma, like 12.5,30")
-    try:
-        x, y = float(parts[0]), float(parts[1])
-    except ValueError:
-        raise ConfigError(name, raw, "must be two numbers separated by a comma, like 12.5,30") from None
-    if not (math.isfinite(x) and math.isfinite(y)):
-        raise ConfigError(name, raw, "must be finite")
-    return x, y
-
-
-def parse_region(raw) -> tuple[float, float]:
-    w, h = parse_pair("--region", raw)
-    if w <= 0 or h <= 0:
-        raise ConfigError("--region", raw, "width and height must be > 0 m")
-    return w, h
-
-
-def parse_stability_arg(raw) -> str:
-    try:
-        return parse_stability(raw)
-    except ConfigError:
-        raise ConfigError("--stability", raw, f"unknown class, expected one of {', '.join(STABILITY_CLASSES)}") from None
-
-
-def parse_list(name: str, raws, conv) -> list:
-    """Values given as separate words and/or comma lists; for counts also ranges like 3-16."""
-    out = []
-    for raw in raws:
-        for part in str(raw).split(","):
-            part = part.strip()
-            if not part:
-                raise ConfigError(name, raw, "has an empty item")
-            out.extend(conv(part))
-    if not out:
-        raise ConfigError(name, raws, "needs at least one value")
-    return out
 
 
 def _wind_list_item(part: str) -> list[float]:
@@ -117,24 +54,19 @@ def _add_model_options(p, wind: bool = True) -> None:
     p.add_argument("--cell", default=str(DEFAULT_CELL_M), metavar="H", help=f"cell side h (m; default {DEFAULT_CELL_M:g})")
     p.add_argument("--region", default=f"{DEFAULT_REGION_M[0]:g},{DEFAULT_REGION_M[1]:g}", metavar="W,H",
                    help="region [0,W]x[0,H] (m; default 50,50)")
-    p.add_argument("--wind-dir", default="0", metavar="DEG",
-                   help="direction the wind blows towards, degrees CCW from +x (default 0)")
+    p.add_argument("--wind-dir", default="0", metavar="RAD",
+                   help="direction the wind blows towards, radians CCW from +x (default 0; '90deg' also works)")
 
 
 def _model_options(args, with_stability: bool = True) -> dict:
-    try:
-        wd = float(args.wind_dir)
-    except ValueError:
-        raise ConfigError("--wind-dir", args.wind_dir, "must be a number of degrees") from None
-    if not math.isfinite(wd):
-        raise ConfigError("--wind-dir", args.wind_dir, "must be finite")
+    wd = direction("--wind-dir", args.wind_dir)
     opts = {
         "k": parse_positive("--k", args.k),
         "q_gps": parse_positive("--q", args.q),
         "s_th": parse_positive("--sth", args.sth),
         "cell_m": parse_positive("--cell", args.cell),
         "region_m": parse_region(args.region),
-        "wind_dir_rad": math.radians(wd),
+        "wind_dir_rad": wd,
     }
     if with_stability:
         opts["stability"] = parse_stability_arg(args.stability)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from swarmd.cli.args import int_at_least
 from swarmd.errors import ConfigError
+from swarmd.trajectory import TRAJECTORY_COLUMNS
 
 
 def register(subparsers) -> None:
@@ -20,6 +21,7 @@ def register(subparsers) -> None:
     run.add_argument("--db", required=True, help="results SQLite file (created if missing)")
     run.add_argument("--repeats", type=int_at_least("--repeats", 1), help="override the spec's repetitions")
     run.add_argument("--limit", type=int_at_least("--limit", 1), help="run at most this many trials, then stop")
+    _add_engine_arguments(run)
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--verbose", action="store_true", help="show the simulator's and agents' output")
     run.set_defaults(func=cmd_run)
@@ -28,6 +30,7 @@ def register(subparsers) -> None:
     res.add_argument("--db", required=True)
     res.add_argument("--campaign", type=int_at_least("--campaign", 1), help="campaign id (default: the unfinished one)")
     res.add_argument("--limit", type=int_at_least("--limit", 1))
+    _add_engine_arguments(res)
     res.add_argument("--no-progress", action="store_true")
     res.add_argument("--verbose", action="store_true")
     res.set_defaults(func=cmd_resume)
@@ -60,6 +63,17 @@ def register(subparsers) -> None:
     rep.set_defaults(func=cmd_report)
 
 
+def _add_engine_arguments(p) -> None:
+    from swarmd.supervisor.runner import ENGINES
+
+    p.add_argument("--engine", choices=ENGINES, default="batch",
+                   help="batch: each configuration's trials stepped together as arrays (default); "
+                        "processes: every trial through real swarmd agent processes over Zenoh")
+    p.add_argument("--executor", default="local",
+                   help="where the batch engine runs configurations: local (worker processes here, the default), "
+                        "local:N, or dask:tcp://HOST:PORT (a Dask scheduler; docs/experiments.md)")
+
+
 # ---------------------------------------------------------------- helpers
 def _store(path: str, must_exist: bool = True):
     from swarmd.supervisor.records import CampaignStore
@@ -70,10 +84,17 @@ def _store(path: str, must_exist: bool = True):
 
 
 def _execute(store, campaign_id: int, spec, args) -> int:
-    from swarmd.supervisor.campaign import execute
+    import signal
+
+    from swarmd.supervisor.campaign import execute, execute_batches
+    from swarmd.supervisor.executors import make_executor, parse_executor
     from swarmd.supervisor.runner import make_runner
 
-    import signal
+    batched = spec.mode == "sim" and args.engine == "batch"
+    if batched:
+        parse_executor(args.executor)  # a bad --executor fails before anything runs
+    elif args.executor != "local":
+        raise ConfigError("--executor", args.executor, "only the batch engine runs on an executor")
 
     def _interrupt(signum, frame):
         raise KeyboardInterrupt
@@ -82,11 +103,19 @@ def _execute(store, campaign_id: int, spec, args) -> int:
     # campaign cleanly: the agents are shut down, the current trial stays pending for resume.
     signal.signal(signal.SIGTERM, _interrupt)
     signal.signal(signal.SIGINT, _interrupt)
-    runner = make_runner(spec, store, quiet=not args.verbose)
-    try:
-        counts = execute(store, campaign_id, runner, progress=not args.no_progress, limit=args.limit)
-    finally:
-        runner.close()
+    if batched:
+        executor = make_executor(args.executor)
+        try:
+            counts = execute_batches(store, campaign_id, spec, executor, progress=not args.no_progress,
+                                     limit=args.limit)
+        finally:
+            executor.close()
+    else:
+        runner = make_runner(spec, store, quiet=not args.verbose)
+        try:
+            counts = execute(store, campaign_id, runner, progress=not args.no_progress, limit=args.limit)
+        finally:
+            runner.close()
     print(f"campaign {campaign_id}: {counts['done']}/{counts['total']} trials done, "
           f"{counts['successes']} successes", file=sys.stderr)
     for tid, msg in counts["failed"].items():
@@ -199,7 +228,7 @@ def cmd_export(args) -> int:
     with _store(args.db) as store:
         if args.trajectory is not None:
             rows = store.trajectory(args.trajectory)
-            header = ["tick", "t", "robot", "x", "y", "theta", "gas", "detection"]
+            header = list(TRAJECTORY_COLUMNS)
             data = [list(r) for r in rows]
         else:
             camp = store.campaign(args.campaign)

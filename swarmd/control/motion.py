@@ -37,8 +37,12 @@ def heading_rate(theta, theta_d, gain_per_s: float, omega_max: float) -> np.ndar
     return np.clip(-gain_per_s * err, -omega_max, omega_max)
 
 
-def velocity_update(v_prev, force, dt: float, eta: float, damping_per_s: float, v_max: float):
-    """Eq 21 with a decaying memory: exp(-damping dt) v_prev + eta F dt, norm capped at v_max."""
+def velocity_update(v_prev, force, dt, eta: float, damping_per_s: float, v_max: float):
+    """Eq 21 with a decaying memory: exp(-damping dt) v_prev + eta F dt, norm capped at v_max.
+
+    `dt` is one number or one per robot (the leading shape of `force`)."""
+    dt = np.asarray(dt, dtype=float)
+    dt = dt[..., None] if dt.ndim else dt
     v = np.exp(-damping_per_s * dt) * np.asarray(v_prev, dtype=float) + eta * np.asarray(force) * dt
     speed = np.linalg.norm(v, axis=-1, keepdims=True)
     scale = np.where(speed > v_max, v_max / np.where(speed > 0, speed, 1.0), 1.0)
@@ -53,7 +57,7 @@ def forward_speed(v_vec, theta, v_max: float, allow_reverse: bool = False) -> np
     return np.clip(along, -v_max if allow_reverse else 0.0, v_max)
 
 
-def motion_step(v_prev, force, theta, dt: float, params):
+def motion_step(v_prev, force, theta, dt, params):
     """One control step for robot(s) at heading `theta` (...) under total force (..., 2).
 
     Returns (v_fwd, omega, theta_d, v_des, v_memory): the command, the eq 19 heading, the eq 21

@@ -21,6 +21,8 @@ from __future__ import annotations
 import math
 from typing import Any, Literal
 
+import numpy as np
+
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from swarmd.errors import ConfigError, config_error
@@ -34,7 +36,8 @@ class ControlParams(BaseModel):
     )
 
     # --- formation (eqs 10-15, and the hyperball baseline) ---
-    formation: Literal["line", "hyperball"] = "line"
+    #: a name in the formations table (swarmd.control.formations): "line" or "hyperball"
+    formation: str = "line"
     # Config key "d1_m"; attribute d1_fixed_m (the name d1_m is the method D1(U)). None: the law.
     d1_fixed_m: float | None = Field(default=None, gt=0, alias="d1_m")
     d2_factor: float = Field(default=1.5, gt=1, lt=2)
@@ -80,6 +83,15 @@ class ControlParams(BaseModel):
     # --- wind ---
     calm_wind_mps: float = Field(default=1e-3, ge=0)  # below: keep the last wind direction
 
+    @field_validator("formation")
+    @classmethod
+    def _formation(cls, v: str) -> str:
+        from swarmd.control import formations
+
+        if v not in formations.names():
+            raise ValueError(f"must be one of {', '.join(formations.names())}")
+        return v
+
     @field_validator("n_obs")
     @classmethod
     def _n_even(cls, v: int) -> int:
@@ -119,34 +131,42 @@ class ControlParams(BaseModel):
         """Heading gain in 1/s: lam is the fraction of heading error removed per control period."""
         return self.lam / self.control_period_s
 
-    def distances_for_d1(self, d1: float) -> tuple[float, float, float]:
-        """(D1, D2, Delta_d) in metres for a given D1."""
+    def distances_for_d1(self, d1):
+        """(D1, D2, Delta_d) in metres for a given D1 (a number, or an array of them)."""
+        if np.ndim(d1):
+            d1 = np.asarray(d1, dtype=float)
+            return d1, self.d2_factor * d1, np.maximum(self.delta_d_min_m, self.delta_d_factor * d1)
         d1 = float(d1)
         return d1, self.d2_factor * d1, max(self.delta_d_min_m, self.delta_d_factor * d1)
 
-    def wind_for_law(self, wind_speed: float, law: SpacingLaw) -> float:
-        """The wind speed clamped to the law's fitted range (eq 9 is an extrapolation outside)."""
-        u = float(wind_speed)
-        if not math.isfinite(u) or u < 0:
-            raise ConfigError("wind_speed_mps", wind_speed, "must be a finite number >= 0")
-        return min(max(u, law.wind_min_mps), law.wind_max_mps)
+    def wind_for_law(self, wind_speed, law: SpacingLaw):
+        """The wind speed(s) clamped to the law's fitted range (eq 9 is an extrapolation outside)."""
+        u = np.asarray(wind_speed, dtype=float)
+        if u.dtype.kind not in "fiu" or not np.all(np.isfinite(u)) or np.any(u < 0):
+            raise ConfigError("wind_speed_mps", wind_speed, "must be finite numbers >= 0")
+        u = np.minimum(np.maximum(u, law.wind_min_mps), law.wind_max_mps)
+        return float(u) if u.ndim == 0 else u
 
-    def d1_m(self, wind_speed: float, law: SpacingLaw = EQ9) -> float:
-        """D1 (m) for a wind speed: the fixed d1_m if set, else the spacing law (eq 14)."""
+    def d1_m(self, wind_speed, law: SpacingLaw = EQ9):
+        """D1 (m) for a wind speed (or an array of them): the fixed d1_m if set, else the spacing
+        law (eq 14)."""
         if self.d1_fixed_m is not None:
+            if np.ndim(wind_speed):
+                return np.full(np.shape(wind_speed), float(self.d1_fixed_m))
             return float(self.d1_fixed_m)
         return law.d1(self.wind_for_law(wind_speed, law))
 
-    def d2_m(self, wind_speed: float, law: SpacingLaw = EQ9) -> float:
+    def d2_m(self, wind_speed, law: SpacingLaw = EQ9):
         """D2 (m) = d2_factor * D1: the reach of the eq 12/13 forces."""
         return self.distances(wind_speed, law)[1]
 
-    def delta_d_m(self, wind_speed: float, law: SpacingLaw = EQ9) -> float:
+    def delta_d_m(self, wind_speed, law: SpacingLaw = EQ9):
         """Delta_d (m) = max(delta_d_m, delta_d_factor * D1): who counts as a neighbour."""
         return self.distances(wind_speed, law)[2]
 
-    def distances(self, wind_speed: float, law: SpacingLaw = EQ9) -> tuple[float, float, float]:
-        """(D1, D2, Delta_d) in metres for a measured wind speed (eq 14 and section 3.1)."""
+    def distances(self, wind_speed, law: SpacingLaw = EQ9):
+        """(D1, D2, Delta_d) in metres for a measured wind speed, or arrays of them for an array
+        of speeds (eq 14 and section 3.1)."""
         return self.distances_for_d1(self.d1_m(wind_speed, law))
 
     def check_law(self, law: SpacingLaw) -> None:

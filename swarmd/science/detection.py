@@ -16,10 +16,11 @@ import numpy as np
 from swarmd.science.dispersion import sigma_y_m, sigma_z_m
 
 
-def log_detection_probability(downwind_m, crosswind_m, wind_mps: float, stability: str, k: float, q_gps: float):
+def log_detection_probability(downwind_m, crosswind_m, wind_mps, stability: str, k: float, q_gps: float):
     """Natural log of eq 2 before clipping; -inf where the source is not upwind (x <= 0).
 
     Working in logs avoids inf*0 at tiny x, where the peak overflows and the Gaussian underflows.
+    `wind_mps` is one speed or an array that broadcasts with the positions (one per trial).
     """
     x = np.asarray(downwind_m, dtype=float)
     y = np.asarray(crosswind_m, dtype=float)
@@ -28,11 +29,12 @@ def log_detection_probability(downwind_m, crosswind_m, wind_mps: float, stabilit
     sy = sigma_y_m(xs, stability)
     sz = sigma_z_m(xs, stability)
     with np.errstate(divide="ignore"):
-        logp = math.log(k * q_gps / (2.0 * math.pi * wind_mps)) - np.log(sy) - np.log(sz) - y**2 / (2.0 * sy**2)
+        lead = np.log(k * q_gps / (2.0 * math.pi * np.asarray(wind_mps, dtype=float)))
+        logp = lead - np.log(sy) - np.log(sz) - y**2 / (2.0 * sy**2)
     return np.where(upwind, logp, -np.inf)
 
 
-def detection_probability(downwind_m, crosswind_m, wind_mps: float, stability: str, k: float, q_gps: float):
+def detection_probability(downwind_m, crosswind_m, wind_mps, stability: str, k: float, q_gps: float):
     """Eq 2, clipped to [0, 1]: probability that a sensor detects odour patches from a source
     at downwind distance `downwind_m` (source -> sensor, m) and cross-wind offset `crosswind_m` (m)."""
     logp = log_detection_probability(downwind_m, crosswind_m, wind_mps, stability, k, q_gps)

@@ -4,7 +4,7 @@ Per trial: the operator places the robots and confirms (a prompt on the terminal
 waits for every robot's liveliness token, sends `params` (formation, D1) then `start` on the swarm
 control key, records every event from swarm/<s>/robots/*/event (each committed to SQLite within one
 poll period of its arrival) and every state (the trajectory), decides "established" from the states it receives
-(swarmd.supervisor.established), and sends `stop` when the trial is decided or over. Success is
+(swarmd.control.formations, the one rule), and sends `stop` when the trial is decided or over. Success is
 decided by detection events (a state with detection=true counts as well, in case an event is lost).
 A supervisor crash loses nothing that was received: events are already in the database, and the
 trial, not being done, is run again on resume.
@@ -20,10 +20,9 @@ from typing import Callable
 import numpy as np
 
 from swarmd import keys
-from swarmd.errors import ConfigError
+from swarmd.errors import ConfigError, StopCampaign
 from swarmd.messages import DropCounter, pack, receive
-from swarmd.supervisor.campaign import StopCampaign
-from swarmd.supervisor.established import EstablishmentDetector, decide_success
+from swarmd.control.formations import EstablishLimits, EstablishmentDetector, decide_success
 from swarmd.supervisor.records import CampaignStore, TrialResult, TrialRow
 from swarmd.supervisor.spec import CampaignSpec
 
@@ -159,7 +158,8 @@ class HardwareRunner:
         est = p["established"]
         wind = p["world"]["wind"]
         direction = float(wind.get("direction_rad", 0.0))
-        detector = EstablishmentDetector(trial.formation, trial.d1_m, (np.cos(direction), np.sin(direction)), **est)
+        detector = EstablishmentDetector(trial.formation, trial.d1_m, (np.cos(direction), np.sin(direction)),
+                                         EstablishLimits.from_mapping(est))
         drops_before = self.drops.total
         self._send("stop")
         self._send("params", trial, {"formation": trial.formation, "d1_m": p["d1_m"]})
@@ -207,7 +207,7 @@ class HardwareRunner:
         final = np.array(list(rec["poses"].values())) if rec["poses"] else None
         fe = None
         if final is not None and len(final):
-            from swarmd.control.formation import formation_error
+            from swarmd.control.metrics import formation_error
 
             fe = formation_error(final, (np.cos(direction), np.sin(direction)), trial.d1_m)
         faults = [f"{e['robot']}: {e['detail']}" for e in rec["events"] if e["kind"] in ("fault", "estop", "token_lost")]

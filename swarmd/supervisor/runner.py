@@ -1,9 +1,17 @@
-"""The simulated-swarm runner: every trial through the real system (sim server + swarmd agents,
-commanded over Zenoh), via the launcher of the `sim` package.
+"""Simulated campaigns on either engine: planned trials in, TrialResults out.
 
-One SimSwarm (server and N agent processes) is kept open across trials with the same robot count:
-a reset between trials costs far less than relaunching N Python processes and Zenoh sessions.
-A trial that raises closes the swarm (`recover`) and the next trial relaunches it.
+* batch (the default for campaigns): the pending trials of one configuration step together as
+  one batch (sim/batch.py); configurations go to an executor (sim processes on this machine, or a
+  Dask cluster) as plain data, and come back as results the supervisor alone writes to SQLite
+  (swarmd/supervisor/campaign.py `execute_batches`).
+* processes: every trial through the real system, one trial at a time (`SimRunner`): the sim
+  server and N swarmd agent processes over Zenoh, kept open across trials with the same robot
+  count (a reset is far cheaper than relaunching N processes). A trial runs with exactly the
+  robots its configuration names: a swarm with a lost agent is relaunched before the next
+  trial, and a trial that lost a robot on the way is not done (it is rerun).
+
+A trial means the same on both: one TrialSetup (`setup_of`), one recorder, one outcome
+(sim/trial.py), one "established" rule (swarmd.control.formations).
 
 The supervisor is an application (ARCHITECTURE.md, layers): it imports the simulator directly.
 """
@@ -13,33 +21,18 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from swarmd.errors import ConfigError
+from swarmd.errors import ConfigError, SwarmdError
 from swarmd.supervisor.records import TrialResult, TrialRow
 from swarmd.supervisor.spec import CampaignSpec
 
-
-def _launcher():
-    from sim import launcher
-
-    return launcher
+ENGINES = ("batch", "processes")
 
 
 def check_worlds(spec: CampaignSpec) -> None:
-    """Validate every configuration's world against the simulator's WorldConfig before planning,
-    and check the launcher can honour the spec's "established" thresholds."""
+    """Validate every configuration's world against the simulator's WorldConfig before planning."""
+    from sim.config import WorldConfig
     from swarmd.supervisor.plan import configurations, world_overrides
 
-    from sim import launcher
-    from sim.config import WorldConfig
-
-    est = spec.trial.established.model_dump()
-    fixed = {"gap_max_rel_error": launcher.LINE_GAP, "spread_max_d1": launcher.LINE_SPREAD,
-             "nn_max_rel_error": launcher.HYPERBALL_NN, "hold_s": launcher.ESTABLISH_HOLD_S}
-    if "established" not in _setup_fields():
-        for name, value in est.items():
-            if abs(value - fixed[name]) > 1e-12:
-                raise ConfigError(f"trial.established.{name}", value,
-                                  f"the simulator's launcher fixes this at {fixed[name]:g}")
     for config in configurations(spec):
         try:
             WorldConfig.model_validate(world_overrides(spec, config))
@@ -47,28 +40,18 @@ def check_worlds(spec: CampaignSpec) -> None:
             raise ConfigError(f"world ({config.key}): {exc.field}", exc.value, exc.reason) from None
 
 
-def _setup_fields() -> set[str]:
-    import dataclasses
-
-    from sim.launcher import TrialSetup
-
-    return {f.name for f in dataclasses.fields(TrialSetup)}
-
-
 #: outcome entries not stored in outcome_json (stored elsewhere, or not data)
 _NOT_STORED = ("trajectory", "world", "events")
 
 
-def result_from_outcome(outcome: dict[str, Any], stride: int = 1) -> TrialResult:
-    """A launcher outcome dict -> TrialResult. Success is the launcher's detected_within_limit:
-    it watches every tick, and applies the rule of swarmd.supervisor.established."""
+def result_from_outcome(outcome: dict[str, Any]) -> TrialResult:
+    """An engine's outcome dict (sim/trial.py) -> TrialResult. Success is the recorder's
+    detected_within_limit: it watches every tick and applies the rule of
+    swarmd.control.formations."""
     established = bool(outcome.get("established"))
     t_form = outcome.get("time_to_formation_s")
     first = outcome.get("first_detection") or None
     first_s = None if first is None else float(first["t_s"])
-    traj = outcome.get("trajectory") or []
-    if stride > 1 and traj:
-        traj = [r for r in traj if int(_traj_row(r)[0]) % stride == 0]
     kept = {k: v for k, v in outcome.items() if k not in _NOT_STORED}
     events = [{"robot": e.get("robot"), "t": e.get("t"), "kind": e.get("kind", "?"), "detail": e.get("detail")}
               for e in outcome.get("events") or [] if isinstance(e, dict)]
@@ -80,23 +63,50 @@ def result_from_outcome(outcome: dict[str, Any], stride: int = 1) -> TrialResult
         dropped_messages=int(outcome.get("dropped_messages") or 0),
         faults=[str(f) for f in outcome.get("faults") or []],
         sim_seconds=outcome.get("sim_seconds"), wall_seconds=float(outcome.get("wall_seconds") or 0.0),
-        outcome=kept, trajectory=[_traj_row(r) for r in traj], events=events,
+        outcome=kept, trajectory=[tuple(r) for r in outcome.get("trajectory") or []], events=events,
     )
 
 
-def _traj_row(r) -> tuple:
-    """(tick, t, robot, x, y, theta, v, omega, gas, detection) from a launcher row (10 fields,
-    or 8 without the command)."""
-    if isinstance(r, dict):
-        return (r["tick"], r["t"], r["robot"], r["x"], r["y"], r["theta"], r.get("v"), r.get("omega"),
-                r.get("gas"), r.get("detection"))
-    r = tuple(r)
-    if len(r) == 8:
-        return r[:6] + (None, None) + r[6:]
-    return r
+def setup_of(trial: TrialRow):
+    """The TrialSetup of a planned trial (both engines)."""
+    from sim.trial import TrialSetup
+
+    p = trial.params
+    return TrialSetup(
+        seed=int(trial.seed), formation=trial.formation, d1_m=p["d1_m"], world=p["world"],
+        release_region=tuple(p["release_region"]), time_limit_s=float(p["time_limit_s"]),
+        max_formation_s=float(p["max_formation_s"]), record_trajectory=bool(p["record_trajectory"]),
+        trajectory_stride=int(p.get("trajectory_stride", 1)), established=dict(p["established"]),
+    )
+
+
+# ---------------------------------------------------------------------------- batch engine
+
+
+def configuration_work(trials: list[TrialRow], swarm_control: dict) -> dict:
+    """One unit of work for an executor: the trials of one configuration, as plain data."""
+    first = trials[0]
+    return {"robots": first.robots, "world": first.params["world"], "law": first.params["law"],
+            "control": dict(swarm_control), "trials": [(t.id, t) for t in trials]}
+
+
+def run_configuration(work: dict) -> list[tuple[int, TrialResult]]:
+    """Run one configuration's trials as one batch (in whatever process the executor picked).
+    Returns (trial id, result) pairs. A pure function of `work`: rerunning it gives the same."""
+    from sim.batch import BatchEngine
+
+    engine = BatchEngine(work["robots"], work["world"], law=work["law"], control=work["control"])
+    ids = [tid for tid, _t in work["trials"]]
+    outcomes = engine.run_trials([setup_of(t) for _tid, t in work["trials"]])
+    return [(tid, result_from_outcome(o)) for tid, o in zip(ids, outcomes)]
+
+
+# ---------------------------------------------------------------------------- processes engine
 
 
 class SimRunner:
+    """Trials through the real system, one at a time (the processes engine)."""
+
     def __init__(self, spec: CampaignSpec, quiet: bool = True):
         self.spec = spec
         self.quiet = quiet
@@ -105,43 +115,31 @@ class SimRunner:
         self.launches = 0
 
     def _ensure(self, trial: TrialRow):
-        if self._swarm is not None and self._robots == trial.robots:
-            return self._swarm
+        """A swarm with exactly the trial's robots alive; a swarm that lost an agent is relaunched."""
+        swarm = self._swarm
+        if swarm is not None and self._robots == trial.robots:
+            if swarm.server.alive() >= set(swarm.robot_ids) and all(swarm.agents.alive(r) for r in swarm.robot_ids):
+                return swarm
         self.close()
-        launcher = _launcher()
-        swarm = launcher.SimSwarm(n_robots=trial.robots, world=trial.params["world"], law=trial.params["law"],
-                                  seed=self.spec.master_seed, quiet=self.quiet,
-                                  **self._extra_kwargs(launcher))
+        from sim.processes import SimSwarm
+
+        swarm = SimSwarm(n_robots=trial.robots, world=trial.params["world"], law=trial.params["law"],
+                         seed=self.spec.master_seed, quiet=self.quiet, control=dict(self.spec.swarm.control))
         self._swarm = swarm.__enter__()
         self._robots = trial.robots
         self.launches += 1
         return self._swarm
 
-    def _extra_kwargs(self, launcher) -> dict:
-        """Optional launcher arguments, passed only when the launcher takes them."""
-        import inspect
-
-        sig = inspect.signature(launcher.SimSwarm)
-        extra: dict = {}
-        if "control" in sig.parameters and self.spec.swarm.control:
-            extra["control"] = dict(self.spec.swarm.control)
-        return extra
-
     def run(self, trial: TrialRow, attempt: int) -> TrialResult:
-        launcher = _launcher()
         swarm = self._ensure(trial)
-        p = trial.params
-        setup_kwargs = dict(
-            seed=int(trial.seed), formation=trial.formation, d1_m=p["d1_m"], world=p["world"],
-            release_region=tuple(p["release_region"]), time_limit_s=float(p["time_limit_s"]),
-            max_formation_s=float(p["max_formation_s"]), record_trajectory=bool(p["record_trajectory"]),
-        )
-        if "established" in _setup_fields():
-            setup_kwargs["established"] = dict(p["established"])
         started = time.monotonic()
-        outcome = swarm.run_trial(launcher.TrialSetup(**setup_kwargs))
+        outcome = swarm.run_trial(setup_of(trial))
         outcome.setdefault("wall_seconds", time.monotonic() - started)
-        return result_from_outcome(outcome, int(p.get("trajectory_stride", 1)))
+        if outcome["robots"] != trial.robots or outcome.get("lost_robots"):
+            lost = ", ".join(f"{x['robot']} at {x['t_s']:.1f} s" for x in outcome.get("lost_robots") or [])
+            raise SwarmdError(f"trial ran with {outcome['robots'] - len(outcome.get('lost_robots') or [])} of "
+                              f"{trial.robots} robots (lost {lost or 'before the start'}): not recorded, rerun")
+        return result_from_outcome(outcome)
 
     def recover(self) -> None:
         self.close()
@@ -153,6 +151,7 @@ class SimRunner:
 
 
 def make_runner(spec: CampaignSpec, store, quiet: bool = True, operator=None):
+    """The one-trial-at-a-time runner of a spec: hardware, or the processes engine."""
     if spec.mode == "hardware":
         from swarmd.supervisor.hardware import HardwareRunner, console_operator
 

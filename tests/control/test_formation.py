@@ -1,11 +1,12 @@
-"""The formation error (swarmd/control/formation.py) and the launcher's "established" rule."""
+"""The formation metrics (swarmd/control/metrics.py) and the one "established" rule
+(swarmd/control/formations.py)."""
 
 import math
 
 import numpy as np
 import pytest
 
-from sim.launcher import ESTABLISH_HOLD_S, HYPERBALL_NN, LINE_GAP, LINE_SPREAD, established
+from swarmd.control.formations import EstablishLimits, EstablishmentDetector, formation_holds
 from swarmd.control import formation_error, is_line
 from swarmd.errors import ConfigError
 
@@ -76,9 +77,24 @@ def test_one_robot():
     assert m["error"] == 0.0 and m["n_groups"] == 1
 
 
-# ---------------------------------------------------------------- launcher rule (docs/control.md)
-def test_established_constants_as_documented():
-    assert (ESTABLISH_HOLD_S, LINE_SPREAD, LINE_GAP, HYPERBALL_NN) == (2.0, 0.5, 0.3, 0.3)
+# ---------------------------------------------------------------- the "established" rule (docs/control.md)
+def established(_metrics, pos, formation, d1):
+    return formation_holds(pos, WIND_X, d1, formation)[0]
+
+
+def test_established_defaults_as_documented():
+    lim = EstablishLimits()
+    assert (lim.hold_s, lim.spread_max_d1, lim.gap_max_rel_error, lim.nn_max_rel_error) == (2.0, 0.5, 0.3, 0.3)
+
+
+def test_detector_needs_the_hold():
+    d1 = 0.5
+    line = np.array([[0.0, 0.0], [0.0, 0.5], [0.0, 1.0]])
+    det = EstablishmentDetector("line", d1, WIND_X)
+    assert det.update(0.0, line) is None and det.update(1.5, line) is None
+    assert det.update(2.0, line) == 2.0
+    det = EstablishmentDetector("line", d1, WIND_X, EstablishLimits(hold_s=0.0))
+    assert det.update(0.5, line) == 0.5
 
 
 @pytest.mark.parametrize(

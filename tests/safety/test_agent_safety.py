@@ -9,7 +9,8 @@ import time
 
 import pytest
 
-from sim.launcher import SimSwarm, TrialSetup
+from sim.emulated import EmulatedSwarm
+from sim.trial import TrialSetup
 from swarmd import keys
 from swarmd.messages import pack
 
@@ -34,7 +35,7 @@ def events(swarm, kind, robot=None):
 @pytest.fixture
 def emulated(tmp_path):
     """Three agents on emulated devices, the world stepping in real time in a background thread."""
-    swarm = SimSwarm(3, {"wind": {"speed_mps": 1.0}}, seed=3, workdir=tmp_path, devices="emulated")
+    swarm = EmulatedSwarm(3, {"wind": {"speed_mps": 1.0}}, seed=3, workdir=tmp_path)
     swarm.start()
     result = {}
     th = threading.Thread(target=lambda: result.setdefault("out", swarm.run_trial(TrialSetup(seed=3, seconds=600))),

@@ -33,17 +33,17 @@ def test_wall_at_known_distance():
     w.add_robot("a", (7.0, 5.0, 0.0))  # east wall 3 m ahead
     obs = w.observe("a")
     r, a = _beam(obs, 0.0)
-    assert r == pytest.approx(3.0 / math.cos(a), abs=1e-9)
+    assert r == pytest.approx(3.0 / math.cos(a), abs=1e-6)
     # every beam that hits the east wall reads 3 / cos(angle) exactly
     east = np.abs(obs.range_angles) < math.atan2(2.0, 3.0)
-    np.testing.assert_allclose(obs.ranges[east], 3.0 / np.cos(obs.range_angles[east]), rtol=1e-12)
+    np.testing.assert_allclose(obs.ranges[east], 3.0 / np.cos(obs.range_angles[east]), rtol=2e-7)  # float32, as on the wire
 
 
 def test_rotated_robot_and_polygon():
     w = _world(obstacles=[[[2.0, 8.0], [8.0, 8.0], [8.0, 9.0], [2.0, 9.0]]])
     w.add_robot("a", (5.0, 6.0, math.pi / 2))  # facing +y, polygon face at y = 8
     r, a = _beam(w.observe("a"), 0.0)
-    assert r == pytest.approx(2.0 / math.cos(a), abs=1e-9)
+    assert r == pytest.approx(2.0 / math.cos(a), abs=1e-6)
 
 
 def test_beams_hitting_nothing_read_inf():
@@ -65,7 +65,7 @@ def test_other_robot_is_seen():
     obs = w.observe("a")
     r, a = _beam(obs, 0.0)
     assert a == pytest.approx(0.0)
-    assert r == pytest.approx(2.0 - 0.1, abs=1e-9)  # front of b's disc
+    assert r == pytest.approx(2.0 - 0.1, abs=1e-6)  # front of b's disc
     hits = np.isfinite(obs.ranges)
     # only the beams through b's disc see anything: half-angle asin(0.1/2)
     assert np.all(np.abs(obs.range_angles[hits]) <= math.asin(0.1 / 2.0) + 1e-9)

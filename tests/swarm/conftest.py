@@ -1,6 +1,6 @@
 import pytest
 
-from sim.launcher import SimSwarm
+from sim.processes import SimSwarm
 
 
 @pytest.fixture(scope="module")

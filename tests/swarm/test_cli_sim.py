@@ -51,7 +51,10 @@ def test_fixed_endpoint_is_served(tmp_path):
     [
         (["sim", "--wind", "-1"], "--wind='-1'"),
         (["sim", "--wind", "0"], "--wind='0'"),
-        (["sim", "--robots", "0"], "--robots=0"),
+        (["sim", "--robots", "0"], "--robots='0'"),
+        (["sim", "--engine", "warp"], "--engine"),
+        (["sim", "--engine", "batch", "--devices", "emulated"], "--devices='emulated'"),
+        (["sim", "--wind-dir", "north"], "--wind-dir='north'"),
         (["sim", "--robots", "two"], "--robots='two'"),
         (["sim", "--plume", "smoke"], "--plume='smoke'"),
         (["sim", "--stability", "Z"], "plume.stability='Z'"),

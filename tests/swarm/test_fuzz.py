@@ -7,7 +7,8 @@ import threading
 import msgpack
 import zenoh
 
-from sim.launcher import SimSwarm, TrialSetup
+from sim.processes import SimSwarm
+from sim.trial import TrialSetup
 from swarmd import keys
 from swarmd.zenoh_config import loopback_settings, to_zenoh_config
 

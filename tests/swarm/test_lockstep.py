@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import zenoh
 
-from sim.launcher import SimSwarm, TrialSetup
+from sim.processes import SimSwarm
+from sim.trial import TrialSetup
 from swarmd import keys
 from swarmd.zenoh_config import loopback_settings, to_zenoh_config
 
@@ -122,7 +123,7 @@ def test_agents_die_with_a_killed_launcher(tmp_path):
 
     script = tmp_path / "launch.py"
     script.write_text(
-        "import os\nfrom sim.launcher import SimSwarm\n"
+        "import os\nfrom sim.processes import SimSwarm\n"
         "s = SimSwarm(2, seed=1); s.start()\n"
         "print(' '.join(str(p.pid) for p in s.procs.values()), flush=True)\n"
         "os.kill(os.getpid(), 9)\n"

@@ -1,4 +1,5 @@
-"""How far a swarm is from the optimal cross-wind line (Conclusions 1 and 2 of the paper).
+"""How far a swarm is from its formation: the cross-wind line's metric (Conclusions 1 and 2 of
+the paper) and the nearest-neighbour metric of the isotropic hyperball.
 
 With the wind frame of eq 10 (along-wind coordinate a, cross-wind coordinate c):
 
@@ -90,3 +91,25 @@ def is_line(positions, wind_dir, d1_m: float, spread_tol: float = 0.1, gap_tol: 
     every neighbour gap within gap_tol * D1 of D1."""
     m = formation_error(positions, wind_dir, d1_m)
     return bool(m["along_wind_spread_m"] <= spread_tol * d1_m and m["gap_max_rel_error"] <= gap_tol)
+
+
+def nearest_neighbour_metrics(positions, d1_m: float) -> dict:
+    """The hyperball's metric: each robot's nearest-neighbour distance nn_i against D1.
+
+    ``nn_rel_error`` = mean_i |nn_i - D1| / D1, ``nn_max_rel_error`` = max_i of the same,
+    ``nn_mean_m`` = mean_i nn_i (the spacing the swarm settled at)."""
+    pos = np.asarray(positions, dtype=float)
+    if pos.ndim != 2 or pos.shape[1] != 2:
+        raise ConfigError("positions", pos.shape, "must be an (N, 2) array")
+    if not (isinstance(d1_m, (int, float, np.floating)) and np.isfinite(d1_m) and d1_m > 0):
+        raise ConfigError("d1_m", d1_m, "must be a finite number > 0")
+    n = len(pos)
+    out = {"n_robots": n, "d1_m": float(d1_m), "nn_mean_m": 0.0, "nn_rel_error": 0.0, "nn_max_rel_error": 0.0}
+    if n < 2:
+        return out
+    dist = np.linalg.norm(pos[:, None] - pos[None, :], axis=-1)
+    np.fill_diagonal(dist, np.inf)
+    nn = dist.min(axis=1)
+    rel = np.abs(nn - d1_m) / d1_m
+    out.update(nn_mean_m=float(nn.mean()), nn_rel_error=float(rel.mean()), nn_max_rel_error=float(rel.max()))
+    return out
