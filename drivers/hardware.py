@@ -1,10 +1,14 @@
 """HardwareDriver: a real robot composed from config (Roomba base, URG ranger, gas bridge, wind
 source, pose), behind the one Driver interface. The [driver] table is documented in docs/hardware.md.
 
-Reader threads keep the newest data of each device; observe() returns it at `rate_hz`. Any
-fault (bump, cliff, wheel_drop, mode_lost, stale:<device>, serial:<device>) is listed in
-Observation.faults and the wheels are stopped before observe() returns (the base's own reader
-thread has already stopped them for its hazards).
+Reader threads (drivers/device.py) keep the newest data of each device; observe() returns it at
+`rate_hz`. Any fault (bump, cliff, wheel_drop, mode_lost, missing:<device>, serial:<device>,
+stale:<device>) is listed in Observation.faults and the wheels are stopped before observe()
+returns (the base's own reader thread has already stopped them for its hazards).
+
+open() never fails because a device is absent or does not answer: that device is reported
+`missing:<device>` in every observation (the wheels stay stopped) and its reader thread keeps
+trying until it appears, when the fault clears. health() says how each device is doing.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from swarmd.driver import STOP, Command, Driver, DriverFault, Observation
 from drivers.gas import calibration
+from drivers.device import SerialDevice
 from drivers.gas.bridge import Channel, GasBridge
 from drivers.pose import PoseEstimator
 from drivers.roomba.base import RoombaBase
@@ -121,6 +126,27 @@ def validate_config(config: dict) -> HardwareConfig:
     return cfg
 
 
+def gas_channels(channels, r0: dict[str, float] | None = None,
+                 origin: str = "driver.gas.channels") -> list[Channel]:
+    """Channel tables (or GasChannelConfig) -> Channels, each with its R0 from `r0_ohm`, else from
+    `r0` (a calibration file's, by name), else None (learnt). Errors name `<origin>[i].<field>`."""
+    r0 = r0 or {}
+    out = []
+    for i, ch in enumerate(channels):
+        if not isinstance(ch, GasChannelConfig):
+            try:
+                ch = GasChannelConfig.model_validate(ch)
+            except ValidationError as exc:
+                raise config_error(exc, ch, origin=f"{origin}[{i}]") from None
+        out.append(Channel(ch.name, ch.model, ch.r_load_ohm, ch.v_supply, ch.wiring, ch.r0_ohm or r0.get(ch.name)))
+    return out
+
+
+def calibration_r0(path: str | None, field: str = "driver.gas.calibration") -> dict[str, float]:
+    """R0 per channel name from a calibration file ({} without one)."""
+    return calibration.load(path, field) if path else {}
+
+
 def named_files(config: dict) -> list[tuple[str, str]]:
     """The files (not devices) a [driver] table names, as (field, path), for `swarmd --check`."""
     cfg = validate_config(config)
@@ -128,6 +154,10 @@ def named_files(config: dict) -> list[tuple[str, str]]:
     if cfg.gas is not None and cfg.gas.calibration:
         out.append(("driver.gas.calibration", cfg.gas.calibration))
     return out
+
+
+#: how long open() waits for the devices' first connection attempts (then they carry on alone)
+OPEN_WAIT_S = 10.0
 
 
 class HardwareDriver(Driver):
@@ -160,25 +190,37 @@ class HardwareDriver(Driver):
         self._last_wind = np.zeros(2)
         self._lock = threading.Lock()
 
-    @staticmethod
-    def _make_gas(g: GasConfig) -> GasBridge:
-        r0 = calibration.load(g.calibration) if g.calibration else {}
-        channels = [Channel(ch.name, ch.model, ch.r_load_ohm, ch.v_supply, ch.wiring,
-                            ch.r0_ohm or r0.get(ch.name)) for ch in g.channels]
-        return GasBridge(g.port, channels, g.threshold, g.confirm, g.baseline_tau_s, g.warmup_s,
-                         g.rate_hz, g.baud)
+    def _make_gas(self, g: GasConfig) -> GasBridge:
+        return GasBridge(g.port, gas_channels(g.channels, calibration_r0(g.calibration)), g.threshold, g.confirm,
+                         g.baseline_tau_s, g.warmup_s, g.rate_hz, g.baud, stale_after_s=self.cfg.stale_after_s)
+
+    @property
+    def devices(self) -> dict[str, SerialDevice]:
+        """The serial devices of this robot by name (roomba, urg, gas, and a serial anemometer)."""
+        out = {"roomba": self.base, "urg": self.urg, "gas": self.gas}
+        if isinstance(self.wind, SerialDevice):
+            out["wind"] = self.wind
+        return {k: v for k, v in out.items() if v is not None}
 
     # ------------------------------------------------------------ Driver
     def open(self) -> None:
-        parts = [self.base, self.urg, self.gas, self.wind, self.pose]
+        """Start every device (each connects on its own thread, all at once) and the Zenoh parts,
+        then wait for each device's first attempt. A device that is absent or does not answer
+        does not make open() fail: it is reported missing and retried in the background."""
         try:
-            for part in parts:
-                if part is not None:
+            for dev in self.devices.values():
+                dev.open_retrying()
+                self._opened.append(dev)
+            for part in (self.wind, self.pose):
+                if not isinstance(part, SerialDevice):
                     part.open()
                     self._opened.append(part)
         except BaseException:
             self.close()
             raise
+        deadline = time.monotonic() + OPEN_WAIT_S
+        for dev in self.devices.values():
+            dev.wait_attempted(max(0.0, deadline - time.monotonic()))
         self._next = time.monotonic()
 
     def _faults(self, now: float, take: bool = False) -> tuple[str, ...]:
@@ -186,16 +228,24 @@ class HardwareDriver(Driver):
         if self.urg is not None:
             out += self.urg.faults(now)
         if self.gas is not None:
-            out += self._gas_faults(now)
+            out += self.gas.faults(now)
         out += self.wind.faults(now)
         return tuple(dict.fromkeys(out))
 
-    def _gas_faults(self, now: float) -> list[str]:
-        if self.gas.fault:
-            return [self.gas.fault]
-        r = self.gas.latest()
-        stale = max(self.cfg.stale_after_s, 3.0 / self.cfg.gas.rate_hz)
-        return ["stale:gas"] if r is None or now - r.t > stale else []
+    def health(self) -> dict:
+        """How the body is doing, for the agent's status: each device's state ("ok", "stale",
+        "missing", "reconnecting", "closed"), why a missing or reconnecting device is not there,
+        the battery from the newest Roomba frame (None before the first), and the pose source."""
+        now = time.monotonic()
+        devices = {name: dev.status(now) for name, dev in self.devices.items()}
+        if "wind" not in devices:
+            devices["wind"] = self.wind.status(now)
+        errors = {name: dev.last_error for name, dev in self.devices.items()
+                  if devices[name] in ("missing", "reconnecting") and dev.last_error}
+        battery = self.base.battery() or None
+        if battery is not None:
+            battery["age_s"] = round(self.base.age(now), 3)
+        return {"devices": devices, "errors": errors, "battery": battery, "pose_source": self.cfg.pose.source}
 
     def observe(self, timeout: float) -> Observation:
         if self._next is None:
@@ -210,11 +260,11 @@ class HardwareDriver(Driver):
         now = time.monotonic()
         self._next = max(self._next + self.period, now)
         st = self.base.state()
-        while st.frames == 0 and time.monotonic() < deadline:
+        # right after the base linked its first frame is at most a stream period away
+        first_frame_by = min(deadline, now + self.cfg.stale_after_s)
+        while st.frames == 0 and self.base.linked and time.monotonic() < first_frame_by:
             time.sleep(0.01)
             st = self.base.state()
-        if st.frames == 0:
-            raise TimeoutError("no sensor frame from the Roomba yet")
         now = time.monotonic()
         faults = self._faults(now, take=True)
         if faults:
@@ -269,4 +319,5 @@ class HardwareDriver(Driver):
         self._next = None
 
 
-__all__ = ["HardwareDriver", "HardwareConfig", "validate_config", "STOP"]
+__all__ = ["HardwareDriver", "HardwareConfig", "OPEN_WAIT_S", "calibration_r0", "gas_channels", "named_files",
+           "validate_config", "STOP"]

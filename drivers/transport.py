@@ -17,6 +17,10 @@ import serial
 from swarmd.driver import DriverFault
 
 
+def no_such_device(port: str) -> str:
+    return f"no such device {port}: is it plugged in? (see ls /dev/serial/by-id/)"
+
+
 def explain_open_error(port: str, exc: BaseException) -> str:
     """One line telling the operator what went wrong when opening a port and what to do."""
     err = getattr(exc, "errno", None)
@@ -25,7 +29,7 @@ def explain_open_error(port: str, exc: BaseException) -> str:
         return (f"permission denied on {port}: add your user to the 'dialout' group "
                 f"(sudo usermod -aG dialout $USER, then log in again) or add a udev rule for the device")
     if err == errno.ENOENT or "No such file" in text or "could not open port" in text and "No such" in text:
-        return f"no such device {port}: is it plugged in? (see ls /dev/serial/by-id/)"
+        return no_such_device(port)
     if err == errno.EBUSY or "busy" in text.lower():
         return f"{port} is busy: another program has it open"
     return f"cannot open {port}: {text}"
@@ -46,6 +50,7 @@ class SerialTransport:
         self.bytes_in = 0
         self.bytes_out = 0
         self.write_timeouts = 0  # late (but complete) writes, see write()
+        self._cancelled = threading.Event()
 
     @property
     def cause(self) -> str:
@@ -82,8 +87,18 @@ class SerialTransport:
             raise DriverFault(self.cause, f"cannot set {rate} baud on {self.port}: {exc}") from None
         self.baudrate = rate
 
+    def cancel(self) -> None:
+        """Make read() (and so drain() and every handshake waiting on it) raise DriverFault at once,
+        until resume(): how close() stops a reader thread that is mid-handshake."""
+        self._cancelled.set()
+
+    def resume(self) -> None:
+        self._cancelled.clear()
+
     def read(self, size: int = 4096) -> bytes:
         """What arrived (up to size bytes), waiting at most read_timeout; b'' when nothing came."""
+        if self._cancelled.is_set():
+            raise DriverFault(self.cause, f"reading {self.port} was cancelled (closing)")
         ser = self._require()
         try:
             waiting = ser.in_waiting

@@ -11,13 +11,11 @@ back to get the air velocity over the ground. Bad sentences and messages are cou
 from __future__ import annotations
 
 import math
-import threading
 import time
 
 import numpy as np
 
-from swarmd.driver import DriverFault
-from drivers.transport import SerialTransport
+from drivers.device import SerialDevice
 from swarmd import keys, messages
 from swarmd.errors import ConfigError
 
@@ -36,6 +34,9 @@ class FixedWind:
 
     def faults(self, now=None) -> tuple[str, ...]:
         return ()
+
+    def status(self, now=None) -> str:
+        return "ok"
 
     def close(self) -> None:
         pass
@@ -74,6 +75,9 @@ class ZenohWind:
         if self._t is None or now - self._t > self.stale_after_s:
             return ("stale:wind",)
         return ()
+
+    def status(self, now=None) -> str:
+        return "stale" if self.faults(now) else "ok"
 
     def close(self) -> None:
         if self._sub is not None:
@@ -121,25 +125,23 @@ def mwv_to_world(angle_deg: float, reference: str, speed: float, pose, velocity)
     return w
 
 
-class SerialAnemometer:
+class SerialAnemometer(SerialDevice):
+    """An NMEA MWV talker on a serial port (no handshake: it just talks). `latest(pose, velocity)`
+    is the wind-source interface: the newest reading turned into the world frame."""
+
     def __init__(self, port: str, baudrate: int = 4800, stale_after_s: float = 2.0):
-        self.transport = SerialTransport(port, "wind", baudrate)
-        self.stale_after_s = stale_after_s
+        super().__init__(port, "wind", baudrate, stale_after_s)
         self.bad_sentences = 0
-        self.last_error = ""
-        self._reading: tuple[float, str, float] | None = None
-        self._t: float | None = None
+        self.last_bad_sentence = ""
         self._buf = bytearray()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._serial_fault = False
 
-    def open(self) -> None:
-        self.transport.open()
-        self._thread = threading.Thread(target=self._run, name="wind-reader", daemon=True)
-        self._thread.start()
+    def setup(self) -> None:
+        pass
 
-    def feed(self, data: bytes) -> None:
+    def on_link(self) -> None:
+        self._buf = bytearray()
+
+    def feed(self, data: bytes, now: float | None = None) -> None:
         self._buf += data
         if len(self._buf) > 4096:
             self._buf = self._buf[-200:]
@@ -149,42 +151,13 @@ class SerialAnemometer:
             if not line.strip():
                 continue
             try:
-                self._reading = parse_mwv(line)
-                self._t = time.monotonic()
+                self.publish(parse_mwv(line), time.monotonic() if now is None else now)
             except ValueError as exc:
                 self.bad_sentences += 1
-                self.last_error = str(exc)
+                self.last_bad_sentence = str(exc)
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.feed(self.transport.read())
-                self._serial_fault = False
-            except DriverFault:
-                self._serial_fault = True
-                self.transport.close()
-                while not self._stop.wait(0.5):
-                    try:
-                        self.transport.open()
-                        break
-                    except DriverFault:
-                        continue
+    on_data = feed
 
     def latest(self, pose=(0.0, 0.0, 0.0), velocity=(0.0, 0.0)) -> np.ndarray | None:
-        r = self._reading
+        r = super().latest()
         return None if r is None else mwv_to_world(*r, pose, velocity)
-
-    def faults(self, now=None) -> tuple[str, ...]:
-        if self._serial_fault:
-            return ("serial:wind",)
-        now = time.monotonic() if now is None else now
-        if self._t is None or now - self._t > self.stale_after_s:
-            return ("stale:wind",)
-        return ()
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=1.0)
-            self._thread = None
-        self.transport.close()

@@ -82,6 +82,10 @@ class Driver(abc.ABC):
         """Stop and release the body. Idempotent."""
         self.stop()
 
+    def health(self) -> dict:
+        """How the body is doing, for the agent's status (drivers/hardware.py documents its keys)."""
+        return {}
+
 
 # ---------------------------------------------------------------------------- the kinds table
 # python-can style: the core keeps a table of driver kinds by name; the `drivers` package adds

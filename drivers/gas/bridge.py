@@ -1,17 +1,22 @@
-"""The gas ADC bridge as a device: a reader thread turning sample lines into Rs, Rs/R0 and detection."""
+"""The gas ADC bridge as a device: the SerialDevice reader thread turns sample lines into Rs,
+Rs/R0 and detection; identification for bring-up.
+
+setup() (at every (re)connection): flush the input, ID (the bridge must have at least the
+configured channels), RATE, GO.
+"""
 
 from __future__ import annotations
 
-import threading
+import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from swarmd.driver import DriverFault
+from swarmd.errors import DriverFault
+from drivers.device import SerialDevice
 from drivers.gas import protocol, sensors
 from drivers.gas.detector import GasDetector
-from drivers.transport import SerialTransport
 
 
 @dataclass(frozen=True)
@@ -42,10 +47,28 @@ class GasReading:
         return float(np.max(self.response)) if self.response.size else 0.0
 
 
-class GasBridge:
+@dataclass(frozen=True)
+class GasIdentity:
+    """What `identify()` read from the bridge (the `gas` part of `swarm probe`): its ID reply and
+    one sample set per configured channel, against R0 from calibration or the model's typical R0."""
+
+    port: str
+    bridge: str
+    firmware: str
+    rate_hz: int
+    channels: list[dict]
+    bad_lines: int
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class GasBridge(SerialDevice):
     def __init__(self, port: str, channels: list[Channel], drop: float = 0.25, confirm: int = 3,
                  baseline_tau_s: float = 300.0, warmup_s: float = 0.0, rate_hz: int = 10,
-                 baudrate: int = 115200, reply_timeout_s: float = 2.0):
+                 baudrate: int = 115200, reply_timeout_s: float = 2.0, stale_after_s: float = 0.5):
+        # a sample is stale after stale_after_s, but never before three sample periods have passed
+        super().__init__(port, "gas", baudrate, max(stale_after_s, 3.0 / rate_hz))
         self.channels = list(channels)
         self.models = [sensors.model(c.model, f"driver.gas.channels[{i}].model")
                        for i, c in enumerate(self.channels)]
@@ -58,14 +81,8 @@ class GasBridge:
         self.detector = GasDetector(len(self.channels), drop, confirm, baseline_tau_s, warmup_s, r0)
         self.rate_hz = rate_hz
         self.reply_timeout_s = reply_timeout_s
-        self.transport = SerialTransport(port, "gas", baudrate)
         self.parser = protocol.GasLineParser()
         self.ident: protocol.BridgeId | None = None
-        self._latest: GasReading | None = None
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self.fault: str | None = None
 
     # ------------------------------------------------------------ conversions
     def convert(self, sample: protocol.GasSample) -> tuple[np.ndarray, np.ndarray]:
@@ -92,18 +109,17 @@ class GasBridge:
                           self.detector.warming_up(t), bad)
 
     # ------------------------------------------------------------ device
-    def open(self) -> None:
-        self.transport.open()
+    def on_link(self) -> None:
+        self.parser = protocol.GasLineParser()
+
+    def setup(self) -> None:
         self.transport.reset_input()
-        self.ident = self.identify()
+        self.ident = self.request_id()
         if self.ident.channels < len(self.channels):
-            self.transport.close()
             raise DriverFault("gas", f"bridge {self.ident.name} has {self.ident.channels} channels, "
                               f"config names {len(self.channels)}")
         self.request(protocol.cmd_rate(self.rate_hz), "RATE")
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="gas-reader", daemon=True)
-        self._thread.start()
+        self.transport.write(protocol.cmd_go())  # streams after a STOP too; its OK is not waited for
 
     def request(self, line: bytes, expect: str):
         """Send a command and wait for its reply (ID line, or OK/ERR), dropping samples meanwhile."""
@@ -121,47 +137,55 @@ class GasBridge:
                           f"on {self.transport.port}: wrong port or baud, or the bridge is not running the "
                           f"gas_bridge firmware")
 
-    def identify(self) -> protocol.BridgeId:
+    def request_id(self) -> protocol.BridgeId:
+        """ID on the open port: the bridge's name, firmware, channel count and rate."""
         return self.request(protocol.cmd_id(), "ID")
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data = self.transport.read()
-            except DriverFault as exc:
-                self.fault = exc.cause
-                self._reconnect()
-                continue
-            for ev in self.parser.feed(data):
-                if isinstance(ev, protocol.GasSample):
-                    try:
-                        reading = self.reading_from(ev, time.monotonic())
-                    except DriverFault:
-                        self.parser.bad_lines += 1
-                        continue
-                    with self._lock:
-                        self._latest = reading
+    def read_id(self) -> protocol.BridgeId:
+        """Open the port, ask ID, close (how many channels has this bridge?)."""
+        if self._running:
+            raise DriverFault("gas", "read_id() needs the port to itself (close() the device first)")
+        self.transport.open()
+        try:
+            self.transport.reset_input()
+            return self.request_id()
+        finally:
+            self.transport.close()
 
-    def _reconnect(self) -> None:
-        self.transport.close()
-        while not self._stop.wait(0.2):
-            if not self.transport.exists():
-                continue
-            try:
-                self.transport.open()
-                self.transport.write(protocol.cmd_go())
-                self.fault = None
-                return
-            except DriverFault:
-                self.transport.close()
+    def identify(self, timeout_s: float = 2.0) -> GasIdentity:
+        """Open the bridge, wait for one sample set, report each configured channel, close.
+        Raises DriverFault with what to check."""
+        if self._running:
+            raise DriverFault("gas", "identify() needs the port to itself (close() the device first)")
+        self.open()
+        try:
+            t_end = time.monotonic() + timeout_s
+            while self.latest() is None and time.monotonic() < t_end:
+                time.sleep(0.02)
+            r = self.latest()
+            if r is None:
+                raise DriverFault("stale:gas", f"bridge on {self.port} answered ID but sent no samples "
+                                  f"within {timeout_s:g} s")
+            channels = []
+            for i, (c, m) in enumerate(zip(self.channels, self.models)):
+                r0, src = (c.r0_ohm, "calibration") if c.r0_ohm else (m.r0_typical_ohm, "typical")
+                rs = float(r.rs_ohm[i])
+                channels.append({
+                    "name": c.name, "model": m.name, "voltage_v": round(float(r.volts[i]), 4),
+                    "rs_ohm": round(rs, 1) if math.isfinite(rs) else None,
+                    "rs_r0": round(rs / r0, 4) if math.isfinite(rs) else None, "r0_ohm": r0, "r0_source": src,
+                    "in_range": c.name not in r.out_of_range})
+            return GasIdentity(self.port, self.ident.name, self.ident.firmware, self.ident.rate_hz,
+                               channels, self.parser.bad_lines)
+        finally:
+            self.close()
 
-    def latest(self) -> GasReading | None:
-        with self._lock:
-            return self._latest
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=1.0)
-            self._thread = None
-        self.transport.close()
+    def on_data(self, data: bytes, now: float) -> None:
+        for ev in self.parser.feed(data):
+            if isinstance(ev, protocol.GasSample):
+                try:
+                    reading = self.reading_from(ev, now)
+                except DriverFault:
+                    self.parser.bad_lines += 1
+                    continue
+                self.publish(reading, now)

@@ -1,35 +1,42 @@
-"""The Roomba / Create 2 base as a device: baud probing, mode control, a sensor stream read by a
-thread, wrap-safe odometry, Drive Direct with limits, and safety stops.
+"""The Roomba / Create 2 base as a device: baud probing, mode control, a sensor stream read by the
+SerialDevice reader thread, wrap-safe odometry, Drive Direct with limits, safety stops, and
+identification for bring-up.
 
 Safety: on a bump, wheel drop, cliff, a dropped OI mode or a serial error the reader thread sends
 zero wheel speeds at once (it does not wait for the agent's next cycle) and the hazard shows in
-`faults`. While a hazard is active act() is refused, except that during a bump alone the robot may
-back away (v <= 0). In Safe mode the robot itself drops to Passive on a cliff or wheel drop; once
-the hazard clears the driver sends Safe (or Full) again, at most once a second.
+`faults`. While a hazard is active drive() is refused, except that during a bump alone the robot
+may back away (v <= 0). In Safe mode the robot itself drops to Passive on a cliff or wheel drop;
+once the hazard clears the driver sends Safe (or Full) again, at most once a second.
+
+Every (re)connection runs the whole setup: find the baud (the rate found last is tried first),
+Start, Safe/Full, Drive Direct 0, 0, Stream.
 """
 
 from __future__ import annotations
 
-import threading
+import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from swarmd.driver import DriverFault
+from swarmd.errors import DriverFault
+from drivers.device import SerialDevice
 from drivers.roomba import oi
 from drivers.roomba.odometry import EncoderOdometry, Geometry, body_speeds, wheel_speeds
 from drivers.roomba.packets import decode_reply, reply_length
 from drivers.roomba.stream import StreamParser
-from drivers.transport import SerialTransport
 
 #: Streamed every 15 ms: 35 bytes a frame, well under the 172 that fit at 115200 baud.
 STREAM_IDS = (7, 9, 10, 11, 12, 21, 22, 23, 25, 26, 35, 43, 44)
 PROBE_IDS = (35, 22)  # OI mode and battery voltage: a reply must look like a robot's
 BAUD_CANDIDATES = (115200, 57600, 19200)
 CLIFFS = ("cliff_left", "cliff_front_left", "cliff_front_right", "cliff_right")
+HAZARDS = ("bump", "wheel_drop", "cliff", "mode_lost")
 CHARGING = {0: "not_charging", 1: "reconditioning", 2: "full_charging", 3: "trickle_charging",
             4: "waiting", 5: "fault"}
+MOVE_SPEED_MPS = 0.05
+MOVE_SECONDS = 1.0
 
 
 @dataclass
@@ -43,41 +50,75 @@ class BaseState:
     mode: int | None = None
 
 
-class RoombaBase:
+@dataclass(frozen=True)
+class RoombaIdentity:
+    """What `identify()` read from the robot (the `roomba` part of `swarm probe`)."""
+
+    port: str
+    baud: int
+    oi_mode: str
+    battery_voltage_v: float
+    current_a: float
+    charge_mah: int
+    capacity_mah: int
+    charging_state: str
+    bumps: dict
+    wheel_drops: dict
+    cliffs: dict
+    encoder_counts: dict
+    hint: str | None = None  # what to set in the config, when the reply shows a known quirk
+
+    def as_dict(self) -> dict:
+        return {k: v for k, v in asdict(self).items() if v is not None}
+
+
+def battery_of(values: dict) -> dict:
+    """Battery fields of a sensor reply or frame: voltage, current, charge, capacity, percent,
+    charging state."""
+    cap = values["capacity_mah"]
+    return {"voltage_v": values["voltage_v"], "current_a": values["current_a"],
+            "charge_mah": values["charge_mah"], "capacity_mah": cap,
+            "percent": round(100.0 * values["charge_mah"] / cap, 1) if cap > 0 else None,
+            "charging_state": CHARGING.get(values["charging_state"], str(values["charging_state"]))}
+
+
+class RoombaBase(SerialDevice):
     def __init__(self, port: str, baud: int | None = None, model: str = "create2",
                  geometry: Geometry = Geometry(), v_max_mps: float = 0.3, mode: str = "safe",
                  mode_report_offset: int = 0, stale_after_s: float = 0.5, probe_timeout_s: float = 0.6,
                  initial_pose=(0.0, 0.0, 0.0)):
-        self.port = port
-        self.baud = baud
+        super().__init__(port, "roomba", baud or BAUD_CANDIDATES[0], stale_after_s)
+        self.configured_baud = baud  # None: probe the candidates
+        self.baud = baud  # the rate in use once found
         self.model = model
         self.geometry = geometry
         self.v_max = min(float(v_max_mps), oi.MAX_WHEEL_MM_S / 1000.0)
         self.mode_name = mode
         self.target_mode = oi.Mode.FULL if mode == "full" else oi.Mode.SAFE
         self.mode_report_offset = mode_report_offset
-        self.stale_after_s = stale_after_s
         self.probe_timeout_s = probe_timeout_s
-        self.transport = SerialTransport(port, "roomba", baud or BAUD_CANDIDATES[0])
         self.parser = StreamParser(STREAM_IDS)
         self.odometry = EncoderOdometry(geometry, initial_pose)
         self.probe_info: dict = {}
-        self._state = BaseState(pose=self.odometry.pose.copy())
-        self._lock = threading.Lock()
-        self._stop_evt = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._velocity = np.zeros(2)
+        self._frames = 0
         self._hazards: tuple[str, ...] = ()
         self._latched: set[str] = set()
-        self._serial_fault = False
         self._last_mode_resend = 0.0
-        self._last_frame_t: float | None = None
         self._wheels_moving = False
         self.safety_stops = 0
 
     # ------------------------------------------------------------ connection
+    def _rates(self) -> tuple[int, ...]:
+        if self.configured_baud:
+            return (self.configured_baud,)
+        if self.baud:  # a robot that kept its rate answers at once; one that lost power is back at 115200
+            return (self.baud,) + tuple(r for r in BAUD_CANDIDATES if r != self.baud)
+        return BAUD_CANDIDATES
+
     def probe_baud(self) -> int:
         """Find the robot's bit rate: Start + Query List at each candidate until a sane reply."""
-        rates = (self.baud,) if self.baud else BAUD_CANDIDATES
+        rates = self._rates()
         for rate in rates:
             self.transport.set_baudrate(rate)
             reply = self._query(PROBE_IDS)
@@ -85,8 +126,8 @@ class RoombaBase:
                 mode = reply["oi_mode"] - self.mode_report_offset
                 # 4 is plausible too: some Roomba 6xx report the mode one too high
                 if 0 <= mode <= 4 and 5.0 <= reply["voltage_v"] <= 25.0:
-                    name = oi.Mode(mode).name.lower() if mode <= 3 else f"unknown ({mode})"
-                    self.probe_info = {"baud": rate, "oi_mode": name, "voltage_v": reply["voltage_v"]}
+                    self.probe_info = {"baud": rate, "oi_mode": oi.mode_name(mode), "voltage_v": reply["voltage_v"]}
+                    self.baud = rate
                     return rate
         tried = ", ".join(str(r) for r in rates)
         raise DriverFault("serial:roomba", f"no reply from the robot on {self.port} at {tried} baud: "
@@ -116,27 +157,51 @@ class RoombaBase:
             raise DriverFault("serial:roomba", f"no reply to Query List {list(ids)} on {self.port}")
         return reply
 
-    def connect(self) -> None:
-        """Open the port, find the baud, take control (Safe/Full) and start the sensor stream."""
+    def _take_control(self) -> bytes:
+        return oi.full() if self.target_mode == oi.Mode.FULL else oi.safe()
+
+    def on_link(self) -> None:
+        self.parser = StreamParser(STREAM_IDS)
+
+    def on_lost(self) -> None:
+        self._hazards = ()  # unknown until the next frame; serial:roomba stops the wheels meanwhile
+
+    def setup(self) -> None:
+        """Find the baud, take control (Safe/Full) with the wheels stopped, start the sensor stream."""
+        self.probe_baud()
+        self.transport.write(oi.start())
+        time.sleep(0.02)
+        self.transport.write(self._take_control())
+        time.sleep(0.02)
+        self.transport.write(oi.drive_direct(0, 0))
+        self.transport.write(oi.stream(STREAM_IDS))
+
+    def identify(self) -> RoombaIdentity:
+        """Open the port, find the baud, read every streamed sensor once, close. Takes no control:
+        the probe's Start leaves the robot in Passive. Raises DriverFault with what to check."""
+        if self._running:
+            raise DriverFault("roomba", "identify() needs the port to itself (close() the device first)")
         self.transport.open()
         try:
             rate = self.probe_baud()
-            self.baud = rate
-            self.transport.write(oi.start())
-            time.sleep(0.02)
-            self.transport.write(oi.full() if self.target_mode == oi.Mode.FULL else oi.safe())
-            time.sleep(0.02)
-            self.transport.write(oi.drive_direct(0, 0))
-            self.transport.write(oi.stream(STREAM_IDS))
-        except DriverFault:
+            v = self.query(STREAM_IDS)
+        finally:
             self.transport.close()
-            raise
-
-    def open(self) -> None:
-        self.connect()
-        self._stop_evt.clear()
-        self._thread = threading.Thread(target=self._run, name="roomba-reader", daemon=True)
-        self._thread.start()
+        mode = v["oi_mode"] - self.mode_report_offset
+        bat = battery_of(v)
+        hint = None
+        if mode in (2, 4):  # right after Start the robot is Passive (1)
+            hint = ("the OI mode reads one too high right after Start (a Roomba 6xx bug): "
+                    "set driver.roomba.mode_report_offset = 1")
+        return RoombaIdentity(
+            port=self.port, baud=rate, oi_mode=oi.mode_name(mode),
+            battery_voltage_v=round(bat["voltage_v"], 3), current_a=round(bat["current_a"], 3),
+            charge_mah=bat["charge_mah"], capacity_mah=bat["capacity_mah"], charging_state=bat["charging_state"],
+            bumps={"left": v["bump_left"], "right": v["bump_right"]},
+            wheel_drops={"left": v["wheel_drop_left"], "right": v["wheel_drop_right"]},
+            cliffs={c.removeprefix("cliff_"): bool(v[c]) for c in CLIFFS},
+            encoder_counts={"left": v["left_encoder_counts"], "right": v["right_encoder_counts"]},
+            hint=hint)
 
     # ------------------------------------------------------------ motion
     def stop(self) -> None:
@@ -164,17 +229,41 @@ class RoombaBase:
         self._wheels_moving = bool(r_mm or l_mm)
         return r_mm, l_mm
 
+    def move_test(self, speed_mps: float = MOVE_SPEED_MPS, seconds: float = MOVE_SECONDS) -> dict:
+        """Bring-up check on an open base: forwards then back at `speed_mps` for `seconds` each,
+        stopping at once on any hazard. Returns the odometry travelled (the `move` part of
+        `swarm probe --move`)."""
+        t0 = time.monotonic()
+        while self.state().frames < 2:
+            if time.monotonic() - t0 > 1.0:
+                raise DriverFault("serial:roomba", "no sensor stream after entering Safe mode")
+            time.sleep(0.02)
+        start = self.state().pose.copy()
+        out = {"ok": True}
+        for label, v in (("forward", speed_mps), ("back", -speed_mps)):
+            t_end = time.monotonic() + seconds
+            while time.monotonic() < t_end:
+                faults = set(self.faults()) - {"stale:roomba"}
+                if faults:
+                    self.stop()
+                    out.update(ok=False, stopped_by=sorted(faults), during=label)
+                    break
+                self.drive(v, 0.0)
+                time.sleep(0.05)
+            self.stop()
+            if not out["ok"]:
+                break
+            p = self.state().pose
+            out[f"{label}_odometry_m"] = round(float(math.hypot(*(p[:2] - start[:2]))), 4)
+            time.sleep(0.3)
+        end = self.state().pose
+        out["final_offset_m"] = round(float(math.hypot(*(end[:2] - start[:2]))), 4)
+        return out
+
     # ------------------------------------------------------------ reading
-    def _run(self) -> None:
-        while not self._stop_evt.is_set():
-            try:
-                data = self.transport.read()
-            except DriverFault:
-                self._on_serial_error()
-                continue
-            now = time.monotonic()
-            for frame in self.parser.feed(data):
-                self._on_frame(frame.values, now)
+    def on_data(self, data: bytes, now: float) -> None:
+        for frame in self.parser.feed(data):
+            self._on_frame(frame.values, now)
 
     def _on_frame(self, values: dict, now: float) -> None:
         d, dth = self.odometry.update(values["left_encoder_counts"], values["right_encoder_counts"])
@@ -192,7 +281,7 @@ class RoombaBase:
                     and now - self._last_mode_resend > 1.0):
                 self._last_mode_resend = now
                 try:
-                    self.transport.write(oi.full() if self.target_mode == oi.Mode.FULL else oi.safe())
+                    self.transport.write(self._take_control())
                 except DriverFault:
                     pass
         new = tuple(hazards)
@@ -204,36 +293,14 @@ class RoombaBase:
         if fresh:
             self.stop()  # first thing: stop the wheels
             self.safety_stops += 1
-        with self._lock:
-            st = self._state
-            dt = now - st.t if st.frames else 0.0
-            if dt > 0:
-                a = min(1.0, dt / 0.1)  # ~0.1 s smoothing of the 0.44 mm/tick quantisation
-                st.velocity = (1 - a) * st.velocity + a * np.array([d / dt, dth / dt])
-            st.t = now
-            st.frames += 1
-            st.values = values
-            st.pose = self.odometry.pose.copy()
-            st.mode = mode
-        self._last_frame_t = now
-        self._serial_fault = False
-
-    def _on_serial_error(self) -> None:
-        self._serial_fault = True
-        self.transport.close()
-        while not self._stop_evt.wait(0.3):
-            if not self.transport.exists():
-                continue
-            try:
-                self.transport.open()
-                self.transport.write(oi.start())
-                self.transport.write(oi.full() if self.target_mode == oi.Mode.FULL else oi.safe())
-                self.transport.write(oi.drive_direct(0, 0))
-                self.transport.write(oi.stream(STREAM_IDS))
-                self.parser = StreamParser(STREAM_IDS)
-                return
-            except DriverFault:
-                self.transport.close()
+        prev_t = self.sample_time()
+        dt = now - prev_t if prev_t is not None else 0.0
+        if dt > 0:
+            a = min(1.0, dt / 0.1)  # ~0.1 s smoothing of the 0.44 mm/tick quantisation
+            self._velocity = (1 - a) * self._velocity + a * np.array([d / dt, dth / dt])
+        self._frames += 1
+        self.publish(BaseState(now, self._frames, values, self.odometry.pose.copy(), self._velocity.copy(),
+                               (), mode), now)
 
     def take_faults(self, now: float | None = None) -> tuple[str, ...]:
         """Active faults plus hazards that came and went since the last call (then forgotten)."""
@@ -244,43 +311,32 @@ class RoombaBase:
     def faults(self, now: float | None = None, latched: bool = False) -> tuple[str, ...]:
         out = list(self._hazards)
         if latched:
-            out += [h for h in ("bump", "wheel_drop", "cliff", "mode_lost") if h in self._latched and h not in out]
-        if self._serial_fault:
-            out.append("serial:roomba")
-        now = time.monotonic() if now is None else now
-        if self._last_frame_t is None or now - self._last_frame_t > self.stale_after_s:
-            out.append("stale:roomba")
-        return tuple(out)
+            out += [h for h in HAZARDS if h in self._latched and h not in out]
+        return tuple(out) + super().faults(now)
 
     def state(self) -> BaseState:
-        with self._lock:
-            st = self._state
-            snap = BaseState(st.t, st.frames, dict(st.values), st.pose.copy(), st.velocity.copy(),
-                             (), st.mode)
+        """A copy of the newest frame's state (zeros before the first), with the active faults."""
+        st = self.latest()
+        if st is None:
+            snap = BaseState(pose=self.odometry.pose.copy())
+        else:
+            snap = BaseState(st.t, st.frames, dict(st.values), st.pose.copy(), st.velocity.copy(), (), st.mode)
         snap.faults = self.faults()
         return snap
 
     def battery(self) -> dict:
-        v = self.state().values
-        if not v:
-            return {}
-        return {"voltage_v": v["voltage_v"], "current_a": v["current_a"], "charge_mah": v["charge_mah"],
-                "capacity_mah": v["capacity_mah"],
-                "charging_state": CHARGING.get(v["charging_state"], str(v["charging_state"]))}
+        """The newest frame's battery fields ({} before the first frame)."""
+        st = self.latest()
+        return battery_of(st.values) if st is not None else {}
+
+    def goodbye(self) -> None:
+        """Stop the stream and send Start: the robot is left in Passive (it charges and may sleep)."""
+        self.transport.write(oi.pause_resume_stream(False) + oi.start())
 
     def close(self) -> None:
-        """Stop the wheels, stop the stream, leave the robot in Passive (it charges and may sleep)."""
+        """Stop the wheels, stop the stream, leave the robot in Passive. Idempotent."""
         self.stop()
-        self._stop_evt.set()
-        if self._thread is not None:
-            self._thread.join(timeout=1.0)
-            self._thread = None
-        try:
-            if self.transport.is_open:
-                self.transport.write(oi.pause_resume_stream(False) + oi.start())
-        except DriverFault:
-            pass
-        self.transport.close()
+        super().close()
 
 
 def wheels_to_body(right_mm_s: int, left_mm_s: int, wheel_base_m: float) -> tuple[float, float]:

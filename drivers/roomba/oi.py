@@ -48,6 +48,11 @@ class Mode(enum.IntEnum):
     FULL = 3
 
 
+def mode_name(mode: int) -> str:
+    """Packet 35's value as a word: 'off', 'passive', 'safe', 'full', or 'unknown (N)'."""
+    return Mode(mode).name.lower() if 0 <= mode <= 3 else f"unknown ({mode})"
+
+
 #: Baud opcode data byte -> bit rate.
 BAUD_CODES: dict[int, int] = {
     0: 300, 1: 600, 2: 1200, 3: 2400, 4: 4800, 5: 9600, 6: 14400,

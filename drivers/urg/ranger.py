@@ -1,25 +1,25 @@
-"""URG-04LX ranger as a device: clean handshake, MD streaming read by a thread, reconnect.
+"""URG-04LX ranger as a device: clean handshake, MD streaming read by the SerialDevice reader
+thread, reconnect, and identification for bring-up.
 
-open(): QT and drain whatever an earlier run left streaming, switch to SCIP 2.0 (a 0E answer
+setup(): QT and drain whatever an earlier run left streaming, switch to SCIP 2.0 (a 0E answer
 means it already is), QT again and check its echo, read VV and PP (the model parameters are read,
 not assumed), then start `MD` for continuous 10 Hz scans. Every scan becomes the M range readings
 of eq 16: metres in the robot frame, np.inf for no return (codes below DMIN, or beyond DMAX).
-After a read error (USB unplug) the driver reports "serial:urg", polls for the port path to come
-back (use a udev by-id path) and runs the full handshake again. Three corrupt replies in a row
+After a read error (USB unplug) the device reports "serial:urg", polls for the port path to come
+back (use a udev by-id path) and runs the full setup again. Three corrupt replies in a row
 restart the stream (QT, drain, MD).
 """
 
 from __future__ import annotations
 
 import math
-import threading
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from swarmd.driver import DriverFault
-from drivers.transport import SerialTransport
+from swarmd.errors import DriverFault
+from drivers.device import SerialDevice
 from drivers.urg import scip
 
 
@@ -31,29 +31,43 @@ class Scan:
     angles: np.ndarray  # (M,) rad, robot frame
 
 
-class UrgRanger:
+@dataclass(frozen=True)
+class UrgIdentity:
+    """What `identify()` read from the sensor (the `urg` part of `swarm probe`): VV, PP and a
+    summary of one GD scan."""
+
+    port: str
+    model: str
+    firmware: str
+    serial: str
+    protocol: str
+    params: dict
+    steps: int
+    valid_returns: int
+    min_range_m: float | None
+    max_range_m: float | None
+    fov_deg: float
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class UrgRanger(SerialDevice):
     def __init__(self, port: str, start_step: int | None = None, end_step: int | None = None,
                  cluster: int = 1, mount_yaw_rad: float = 0.0, stale_after_s: float = 0.5,
                  baudrate: int = 19200, reply_timeout_s: float = 1.0):
-        self.port = port
+        super().__init__(port, "urg", baudrate, stale_after_s)
         self.req_start, self.req_end, self.cluster = start_step, end_step, cluster
         self.mount_yaw = mount_yaw_rad
-        self.stale_after_s = stale_after_s
         self.reply_timeout_s = reply_timeout_s
-        self.transport = SerialTransport(port, "urg", baudrate)
         self.conn = scip.ScipConnection()
         self.version: dict = {}
         self.params: dict = {}
         self.angles = np.zeros(0)
         self.dmin_mm, self.dmax_mm = scip.DMIN_MM, 5600
-        self._latest: Scan | None = None
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._serial_fault = False
+        self._bad_in_a_row = 0
         self.corrupt = 0
         self.stale_replies = 0
-        self.reconnects = 0
         self.stream_restarts = 0
 
     # ------------------------------------------------------------ request/reply
@@ -79,6 +93,7 @@ class UrgRanger:
         self.conn = scip.ScipConnection()
 
     def handshake(self) -> None:
+        """QT and drain, SCIP2.0, QT, VV, PP: the sensor is quiet and its scan geometry known."""
         self._quiet()
         reply = self._exchange(scip.scip2())
         if reply.status not in ("0", "0E", "00"):
@@ -103,17 +118,13 @@ class UrgRanger:
         ack = self._exchange(scip.md(self.start, self.end, self.cluster, 0, 0))
         scip.check_status(ack)
 
-    def open(self) -> None:
-        self.transport.open()
-        try:
-            self.handshake()
-            self.start_stream()
-        except DriverFault:
-            self.transport.close()
-            raise
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="urg-reader", daemon=True)
-        self._thread.start()
+    def on_link(self) -> None:
+        self.conn = scip.ScipConnection()
+        self._bad_in_a_row = 0
+
+    def setup(self) -> None:
+        self.handshake()
+        self.start_stream()
 
     def grab(self) -> Scan:
         """One scan on demand (bring-up, no stream running): BM then GD."""
@@ -122,77 +133,50 @@ class UrgRanger:
         scip.check_status(reply)
         return self._to_scan(reply, time.monotonic())
 
+    def identify(self) -> UrgIdentity:
+        """Open the port, handshake, take one GD scan, QT, close. Raises DriverFault with what to check."""
+        if self._running:
+            raise DriverFault("urg", "identify() needs the port to itself (close() the device first)")
+        self.transport.open()
+        try:
+            self.handshake()
+            scan = self.grab()
+        finally:
+            self.close()  # QT, then the port
+        finite = scan.ranges[np.isfinite(scan.ranges)]
+        v = self.version
+        return UrgIdentity(
+            port=self.port, model=self.params.get("MODL", ""), firmware=v.get("FIRM", ""),
+            serial=v.get("SERI", ""), protocol=v.get("PROT", ""), params=dict(self.params),
+            steps=int(scan.ranges.size), valid_returns=int(finite.size),
+            min_range_m=round(float(finite.min()), 3) if finite.size else None,
+            max_range_m=round(float(finite.max()), 3) if finite.size else None,
+            fov_deg=round(fov_deg(scan.angles), 1))
+
     # ------------------------------------------------------------ reading
     def _to_scan(self, reply: scip.ScanReply, now: float) -> Scan:
         r = scip.ranges_m(reply.raw, self.dmin_mm)
         r = np.where(r > self.dmax_mm / 1000.0, np.inf, r)
         return Scan(now, reply.timestamp_ms, r, self.angles)
 
-    def _run(self) -> None:
-        bad_in_a_row = 0
-        while not self._stop.is_set():
-            try:
-                data = self.transport.read()
-                now = time.monotonic()
-                for ev in self.conn.receive(data):
-                    if isinstance(ev, scip.ScanReply) and ev.ok and ev.raw.size == self.angles.size:
-                        with self._lock:
-                            self._latest = self._to_scan(ev, now)
-                        bad_in_a_row = 0
-                    elif isinstance(ev, scip.CorruptReply):
-                        self.corrupt += 1
-                        bad_in_a_row += 1
-                    elif isinstance(ev, scip.StaleReply):
-                        self.stale_replies += 1
-                if bad_in_a_row >= 3 or (self.conn.stream is None and self.conn.pending is None):
-                    self.stream_restarts += 1
-                    bad_in_a_row = 0
-                    self._quiet()
-                    self.start_stream()
-            except DriverFault:
-                self._reconnect()
+    def on_data(self, data: bytes, now: float) -> None:
+        for ev in self.conn.receive(data):
+            if isinstance(ev, scip.ScanReply) and ev.ok and ev.raw.size == self.angles.size:
+                self.publish(self._to_scan(ev, now), now)
+                self._bad_in_a_row = 0
+            elif isinstance(ev, scip.CorruptReply):
+                self.corrupt += 1
+                self._bad_in_a_row += 1
+            elif isinstance(ev, scip.StaleReply):
+                self.stale_replies += 1
+        if self._bad_in_a_row >= 3 or (self.conn.stream is None and self.conn.pending is None):
+            self.stream_restarts += 1
+            self._bad_in_a_row = 0
+            self._quiet()
+            self.start_stream()
 
-    def _reconnect(self) -> None:
-        self._serial_fault = True
-        self.transport.close()
-        while not self._stop.wait(0.3):
-            if not self.transport.exists():
-                continue
-            try:
-                self.transport.open()
-                self.handshake()
-                self.start_stream()
-                self._serial_fault = False
-                self.reconnects += 1
-                return
-            except DriverFault:
-                self.transport.close()
-
-    def latest(self) -> Scan | None:
-        with self._lock:
-            return self._latest
-
-    def faults(self, now: float | None = None) -> tuple[str, ...]:
-        out = []
-        if self._serial_fault:
-            out.append("serial:urg")
-        now = time.monotonic() if now is None else now
-        s = self.latest()
-        if s is None or now - s.t > self.stale_after_s:
-            out.append("stale:urg")
-        return tuple(out)
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        try:
-            if self.transport.is_open:
-                self.transport.write(scip.qt())
-        except DriverFault:
-            pass
-        self.transport.close()
+    def goodbye(self) -> None:
+        self.transport.write(scip.qt())
 
 
 def fov_deg(angles: np.ndarray) -> float:

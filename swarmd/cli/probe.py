@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 import tomllib
@@ -23,9 +22,6 @@ import numpy as np
 from swarmd.driver import DriverFault
 from swarmd.errors import ConfigError
 
-ROOMBA_QUERY = (7, 9, 10, 11, 12, 21, 22, 23, 25, 26, 35, 43, 44)
-MOVE_SPEED_MPS = 0.05
-MOVE_SECONDS = 1.0
 
 
 # ----------------------------------------------------------------- arguments
@@ -95,6 +91,7 @@ def _resolve(args) -> dict:
         out[dev] = port
     gas_table = d.get("gas") or {}
     out["channels"] = args.channel or gas_table.get("channels")
+    out["channels_origin"] = "--channel" if args.channel else "driver.gas.channels"
     out["calibration"] = args.calibration or gas_table.get("calibration")
     out["baud"] = getattr(args, "baud", None) or (d.get("roomba") or {}).get("baud")
     out["model"] = (d.get("roomba") or {}).get("model", "create2")
@@ -102,155 +99,47 @@ def _resolve(args) -> dict:
 
 
 # ----------------------------------------------------------------- devices
+# The drivers own the device logic (baud probing, SCIP handshake, mode decoding, line parsing):
+# here they are only opened, asked to identify themselves, and printed.
 
 def probe_roomba(port: str, baud: int | None = None, model: str = "create2", move: bool = False) -> dict:
-    from drivers.roomba import oi
-    from drivers.roomba.base import CHARGING, CLIFFS, RoombaBase
+    from drivers.roomba.base import RoombaBase
 
-    base = RoombaBase(port, baud, model)
-    try:
-        base.transport.open()
-        rate = base.probe_baud()
-        v = base.query(ROOMBA_QUERY)
-        mode = v["oi_mode"]
-        info = {
-            "port": port, "baud": rate,
-            "oi_mode": oi.Mode(mode).name.lower() if 0 <= mode <= 3 else f"unknown ({mode})",
-            "battery_voltage_v": round(v["voltage_v"], 3), "current_a": round(v["current_a"], 3),
-            "charge_mah": v["charge_mah"], "capacity_mah": v["capacity_mah"],
-            "charging_state": CHARGING.get(v["charging_state"], str(v["charging_state"])),
-            "bumps": {"left": v["bump_left"], "right": v["bump_right"]},
-            "wheel_drops": {"left": v["wheel_drop_left"], "right": v["wheel_drop_right"]},
-            "cliffs": {c.removeprefix("cliff_"): bool(v[c]) for c in CLIFFS},
-            "encoder_counts": {"left": v["left_encoder_counts"], "right": v["right_encoder_counts"]},
-        }
-        if mode in (2, 4):  # the probe's Start leaves the robot in Passive (1)
-            info["hint"] = ("the OI mode reads one too high right after Start (a Roomba 6xx bug): "
-                            "set driver.roomba.mode_report_offset = 1")
-    finally:
-        base.transport.close()
+    ident = RoombaBase(port, baud, model).identify()
+    info = ident.as_dict()
     if move:
-        info["move"] = move_test(port, rate, model)
+        base = RoombaBase(port, ident.baud, model, v_max_mps=0.1)
+        base.open()
+        try:
+            info["move"] = base.move_test()
+        finally:
+            base.close()
     return info
 
 
-def move_test(port: str, baud: int, model: str) -> dict:
-    """Forwards then back at 5 cm/s for 1 s each, in Safe mode; stops at once on any hazard."""
-    from drivers.roomba.base import RoombaBase
-
-    base = RoombaBase(port, baud, model, v_max_mps=0.1)
-    base.open()
-    try:
-        t0 = time.monotonic()
-        while base.state().frames < 2:
-            if time.monotonic() - t0 > 1.0:
-                raise DriverFault("serial:roomba", "no sensor stream after entering Safe mode")
-            time.sleep(0.02)
-        start = base.state().pose.copy()
-        out = {"ok": True}
-        for label, v in (("forward", MOVE_SPEED_MPS), ("back", -MOVE_SPEED_MPS)):
-            t_end = time.monotonic() + MOVE_SECONDS
-            while time.monotonic() < t_end:
-                faults = set(base.faults()) - {"stale:roomba"}
-                if faults:
-                    base.stop()
-                    out.update(ok=False, stopped_by=sorted(faults), during=label)
-                    break
-                base.drive(v, 0.0)
-                time.sleep(0.05)
-            base.stop()
-            if not out["ok"]:
-                break
-            p = base.state().pose
-            out[f"{label}_odometry_m"] = round(float(math.hypot(*(p[:2] - start[:2]))), 4)
-            time.sleep(0.3)
-        end = base.state().pose
-        out["final_offset_m"] = round(float(math.hypot(*(end[:2] - start[:2]))), 4)
-        return out
-    finally:
-        base.close()
-
-
 def probe_urg(port: str) -> dict:
-    from drivers.urg.ranger import UrgRanger, fov_deg
+    from drivers.urg.ranger import UrgRanger
 
-    urg = UrgRanger(port)
-    try:
-        urg.transport.open()
-        urg.handshake()
-        scan = urg.grab()
-        finite = scan.ranges[np.isfinite(scan.ranges)]
-        return {
-            "port": port, "model": urg.params.get("MODL", ""), "firmware": urg.version.get("FIRM", ""),
-            "serial": urg.version.get("SERI", ""), "protocol": urg.version.get("PROT", ""),
-            "params": urg.params, "steps": int(scan.ranges.size), "valid_returns": int(finite.size),
-            "min_range_m": round(float(finite.min()), 3) if finite.size else None,
-            "max_range_m": round(float(finite.max()), 3) if finite.size else None,
-            "fov_deg": round(fov_deg(scan.angles), 1),
-        }
-    finally:
-        try:
-            if urg.transport.is_open:
-                from drivers.urg import scip
-                urg.transport.write(scip.qt())
-        except DriverFault:
-            pass
-        urg.transport.close()
+    return UrgRanger(port).identify().as_dict()
 
 
-def _gas_bridge(port: str, channels, calibration: str | None, n_default: int | None = None):
-    from drivers.gas import calibration as cal
-    from drivers.gas.bridge import Channel, GasBridge
+def _gas_channels(port: str, r: dict, calibration: str | None) -> list:
+    """The channels named on the command line or in the config; with none, as many default
+    ones as the bridge says it has."""
+    from drivers.gas.bridge import GasBridge
+    from drivers.hardware import calibration_r0, gas_channels
 
-    r0 = cal.load(calibration, "--calibration") if calibration else {}
-    if channels:
-        chans = []
-        for i, ch in enumerate(channels):
-            if not isinstance(ch, dict) or "name" not in ch:
-                raise ConfigError(f"driver.gas.channels[{i}]", ch, "needs at least a name")
-            chans.append(Channel(ch["name"], ch.get("model", "tgs2620"), float(ch.get("r_load_ohm", 10e3)),
-                                 float(ch.get("v_supply", 5.0)), ch.get("wiring", "load"),
-                                 ch.get("r0_ohm") or r0.get(ch["name"])))
-    else:
-        chans = [Channel(f"ch{i}", r0_ohm=r0.get(f"ch{i}")) for i in range(n_default or 1)]
-    return GasBridge(port, chans)
+    channels, origin = r["channels"], r["channels_origin"]
+    if not channels:
+        n = GasBridge(port, []).read_id().channels
+        channels = [{"name": f"ch{i}"} for i in range(n)]
+    return gas_channels(channels, calibration_r0(calibration, "--calibration"), origin)
 
 
-def probe_gas(port: str, channels=None, calibration: str | None = None) -> dict:
+def probe_gas(port: str, r: dict) -> dict:
     from drivers.gas.bridge import GasBridge
 
-    if not channels:  # ask the bridge how many channels it has
-        b0 = GasBridge(port, [])
-        b0.transport.open()
-        try:
-            n = b0.identify().channels
-        finally:
-            b0.transport.close()
-    else:
-        n = None
-    bridge = _gas_bridge(port, channels, calibration, n)
-    bridge.open()
-    try:
-        t_end = time.monotonic() + 2.0
-        while bridge.latest() is None and time.monotonic() < t_end:
-            time.sleep(0.02)
-        r = bridge.latest()
-        if r is None:
-            raise DriverFault("stale:gas", f"bridge on {port} answered ID but sent no samples within 2 s")
-        out = {"port": port, "bridge": bridge.ident.name, "firmware": bridge.ident.firmware,
-               "rate_hz": bridge.ident.rate_hz, "channels": []}
-        for i, (c, m) in enumerate(zip(bridge.channels, bridge.models)):
-            r0, src = (c.r0_ohm, "calibration") if c.r0_ohm else (m.r0_typical_ohm, "typical")
-            rs = float(r.rs_ohm[i])
-            out["channels"].append({
-                "name": c.name, "model": m.name, "voltage_v": round(float(r.volts[i]), 4),
-                "rs_ohm": round(rs, 1) if math.isfinite(rs) else None,
-                "rs_r0": round(rs / r0, 4) if math.isfinite(rs) else None, "r0_ohm": r0, "r0_source": src,
-                "in_range": c.name not in r.out_of_range})
-        out["bad_lines"] = bridge.parser.bad_lines
-        return out
-    finally:
-        bridge.close()
+    return GasBridge(port, _gas_channels(port, r, r["calibration"])).identify().as_dict()
 
 
 # ----------------------------------------------------------------- commands
@@ -270,7 +159,7 @@ def run_probe(args) -> int:
     report: dict = {}
     jobs = [("roomba", lambda: probe_roomba(r["roomba"], r["baud"], r["model"], args.move)),
             ("urg", lambda: probe_urg(r["urg"])),
-            ("gas", lambda: probe_gas(r["gas"], r["channels"], r["calibration"]))]
+            ("gas", lambda: probe_gas(r["gas"], r))]
     for name, job in jobs:
         if not r[name]:
             continue
@@ -330,16 +219,9 @@ def _calibrate(args) -> int:
         raise ConfigError("--seconds", args.seconds, "must be > 0")
     if args.warmup < 0:
         raise ConfigError("--warmup", args.warmup, "must be >= 0")
-    n = None
-    if not r["channels"]:
-        from drivers.gas.bridge import GasBridge
-        b0 = GasBridge(r["gas"], [])
-        b0.transport.open()
-        try:
-            n = b0.identify().channels
-        finally:
-            b0.transport.close()
-    bridge = _gas_bridge(r["gas"], r["channels"], None, n)
+    from drivers.gas.bridge import GasBridge
+
+    bridge = GasBridge(r["gas"], _gas_channels(r["gas"], r, None))
     bridge.open()
     rows, last_seq = [], None
     try:

@@ -208,10 +208,10 @@ def test_bridge_over_pty_detects_the_plume_and_survives_an_unplug():
         emu.set_concentration(0.0)
         _wait(lambda: not bridge.latest().detected)
         emu.unplug()
-        _wait(lambda: bridge.fault == "serial:gas")
+        _wait(lambda: "serial:gas" in bridge.faults())
         seq_before = bridge.latest().seq
         emu.replug()
-        _wait(lambda: bridge.fault is None and bridge.latest().seq != seq_before)
+        _wait(lambda: bridge.faults() == () and bridge.latest().seq != seq_before)
     finally:
         bridge.close()
         emu.close()
