@@ -138,15 +138,15 @@ class SerialDevice(abc.ABC):
         while not self._stop.is_set():
             if not self._linked:
                 if not self.transport.exists():
-                    self._attempted.set()  # nothing to try: the port path is not there
                     self._note_failure(no_such_device(self.port))
+                    self._attempted.set()  # nothing to try: the port path is not there
                     self._stop.wait(self.retry_s)
                     continue
                 try:
                     self.connect()
                 except DriverFault as exc:
-                    self._attempted.set()
                     self._note_failure(exc.detail or str(exc))
+                    self._attempted.set()
                     if self._stop.wait(backoff):
                         break
                     backoff = min(2 * backoff, self.retry_max_s)
@@ -169,9 +169,9 @@ class SerialDevice(abc.ABC):
         self.last_error = reason
 
     def _lost(self, exc: DriverFault) -> None:
+        self.last_error = exc.detail or str(exc)
         self._linked = False
         self.transport.close()
-        self.last_error = exc.detail or str(exc)
         log.warning("%s lost: %s", self.name, self.last_error)
         self.on_lost()
         self._stop.wait(self.retry_s)

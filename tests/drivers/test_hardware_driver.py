@@ -239,3 +239,55 @@ def test_pose_fix_over_zenoh_and_bad_messages_dropped(rig):
         assert drv.pose.drops.total == 2
     finally:
         drv.close()
+
+
+# ----------------------------------------------------------------- devices missing at boot
+
+def test_boot_with_the_roomba_unplugged_then_plugged_in(rig):
+    """The deployment-day case: open() does not fail, every observation names the missing base,
+    the wheels stay stopped, and once the base is plugged in the fault clears and it drives."""
+    rig.em.roomba.unplug()
+    drv = rig.driver()
+    try:
+        drv.open()
+        obs = drv.observe(1.0)
+        assert "missing:roomba" in obs.faults
+        assert obs.pose == pytest.approx([4.0, 3.0, 0.0])  # the configured start, held
+        h = drv.health()
+        assert h["devices"]["roomba"] == "missing" and h["battery"] is None
+        assert "no such device" in h["errors"]["roomba"] and h["pose_source"] == "odometry"
+        assert h["devices"]["urg"] in ("ok", "stale") and h["devices"]["gas"] in ("ok", "stale")
+        drv.act(Command(0.2, 0.0))  # refused: nothing to drive, nothing written
+        rig.em.roomba.replug()
+        obs = wait_for(lambda: (o := drv.observe(1.0)) and not o.faults and o, timeout=6.0)
+        assert rig.em.roomba.right_mm_s == 0  # linked with the wheels stopped
+        h = drv.health()
+        assert h["devices"] == {"roomba": "ok", "urg": "ok", "gas": "ok", "wind": "ok"} and h["errors"] == {}
+        bat = h["battery"]
+        assert bat["voltage_v"] == pytest.approx(16.1) and (bat["charge_mah"], bat["capacity_mah"]) == (2400, 2696)
+        assert bat["percent"] == pytest.approx(89.0)
+        drv.act(Command(0.2, 0.0))
+        wait_for(lambda: rig.em.roomba.right_mm_s == 200)
+        drv.act(STOP)
+    finally:
+        drv.close()
+    assert rig.em.command() == Command(0.0, 0.0)
+
+
+def test_boot_with_laser_and_gas_missing_then_data_flows(rig):
+    rig.em.urg.unplug()
+    rig.em.gas.unplug()
+    drv = rig.driver()
+    try:
+        drv.open()
+        obs = drv.observe(1.0)
+        assert {"missing:urg", "missing:gas"} <= set(obs.faults)
+        assert obs.ranges.size == 0 and obs.gas == 0.0
+        assert drv.health()["devices"]["urg"] == "missing"
+        rig.em.urg.replug()
+        rig.em.gas.replug()
+        obs = wait_for(lambda: (o := drv.observe(1.0)) and not o.faults and o, timeout=6.0)
+        assert obs.ranges.size == 682 and "gas_rs_ohm" in obs.extra
+        assert drv.health()["devices"] == {"roomba": "ok", "urg": "ok", "gas": "ok", "wind": "ok"}
+    finally:
+        drv.close()

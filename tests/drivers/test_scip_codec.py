@@ -1,5 +1,6 @@
 """SCIP 2.0 codec: checksums, encodings, status codes, replies, echo matching, real URG logs."""
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -9,16 +10,15 @@ from drivers.urg import scip
 from swarmd.errors import ConfigError, RemoteProtocolError
 
 def _fixtures_dir() -> Path:
-    """The shared fixtures: $SWARMD_SHARED_DIR, else ../shared beside the clone (as in CI), else
-    the workplace copy at /work/shared (a clone made elsewhere, e.g. under /tmp)."""
-    import os
-
-    candidates = [os.environ.get("SWARMD_SHARED_DIR"), Path(__file__).resolve().parents[2].parent / "shared",
-                  "/work/shared"]
-    for c in candidates:
-        if c and (Path(c) / "fixtures").is_dir():
-            return Path(c) / "fixtures"
-    raise RuntimeError(f"shared fixtures not found in any of {candidates}")
+    """The shared fixtures: $SWARMD_SHARED_DIR when set, else ../shared beside the clone (as CI
+    lays it out). Never a machine's own path: a clone made elsewhere sets the variable."""
+    named = os.environ.get("SWARMD_SHARED_DIR")
+    root = Path(named) if named else Path(__file__).resolve().parents[2].parent / "shared"
+    if not (root / "fixtures").is_dir():
+        how = "$SWARMD_SHARED_DIR" if named else "../shared beside the clone"
+        raise RuntimeError(f"shared fixtures not found: {root / 'fixtures'} ({how}) is not a directory; "
+                           f"clone the shared fixtures beside this repository or set SWARMD_SHARED_DIR")
+    return root / "fixtures"
 
 
 FIXTURES = _fixtures_dir()
