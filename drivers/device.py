@@ -35,7 +35,7 @@ import threading
 import time
 from typing import Any
 
-from swarmd.errors import DriverFault
+from swarmd.errors import DriverFault, RemoteProtocolError
 from drivers.transport import SerialTransport, no_such_device
 
 log = logging.getLogger("drivers.device")
@@ -57,10 +57,10 @@ class SerialDevice(abc.ABC):
         self.transport = SerialTransport(port, name, baudrate)
         self.stale_after_s = float(stale_after_s)
         self.last_error = ""  # why the last connection attempt failed (empty once linked)
+        self.attempts = 0  # connections tried (the port opened or not)
         self.connects = 0  # successful setups
         self.reconnects = 0  # ... of them after a lost link
-        self._slot: tuple[Any, float] | None = None
-        self._slot_lock = threading.Lock()
+        self._slot: tuple[Any, float] | None = None  # (sample, arrival time), replaced whole
         self._stop = threading.Event()
         self._attempted = threading.Event()  # the first connection attempt has finished
         self._thread: threading.Thread | None = None
@@ -91,6 +91,7 @@ class SerialDevice(abc.ABC):
     # ------------------------------------------------------------ connecting
     def connect(self) -> None:
         """Open the port and run setup(); on failure the port is closed again and DriverFault raised."""
+        self.attempts += 1
         self.transport.open()
         try:
             self.on_link()
@@ -98,6 +99,9 @@ class SerialDevice(abc.ABC):
         except DriverFault:
             self.transport.close()
             raise
+        except RemoteProtocolError as exc:  # e.g. a command refused with an error status
+            self.transport.close()
+            raise DriverFault(self.name, f"{self.port} failed its setup: {exc}") from None
         self._linked = True
         self.last_error = ""
         self.connects += 1
@@ -158,9 +162,12 @@ class SerialDevice(abc.ABC):
             try:
                 data = self.transport.read()
                 self.on_data(data, time.monotonic())
-            except DriverFault as exc:
+            except (DriverFault, RemoteProtocolError) as exc:
                 if self._stop.is_set():
                     break
+                self._lost(exc)
+            except Exception as exc:  # a bug in a parser must not end the reader: relink, resetting it
+                log.exception("%s reader failed", self.name)
                 self._lost(exc)
 
     def _note_failure(self, reason: str) -> None:
@@ -168,8 +175,8 @@ class SerialDevice(abc.ABC):
             log.warning("%s not available: %s", self.name, reason)
         self.last_error = reason
 
-    def _lost(self, exc: DriverFault) -> None:
-        self.last_error = exc.detail or str(exc)
+    def _lost(self, exc: Exception) -> None:
+        self.last_error = getattr(exc, "detail", "") or str(exc) or type(exc).__name__
         self._linked = False
         self.transport.close()
         log.warning("%s lost: %s", self.name, self.last_error)
@@ -182,8 +189,7 @@ class SerialDevice(abc.ABC):
     # ------------------------------------------------------------ the newest sample
     def publish(self, sample: Any, now: float) -> None:
         """Make `sample` (arrived at monotonic time `now`) the newest one."""
-        with self._slot_lock:
-            self._slot = (sample, now)
+        self._slot = (sample, now)
 
     def latest(self):
         """The newest sample, or None before the first."""

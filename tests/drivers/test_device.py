@@ -137,3 +137,17 @@ def test_serial_anemometer_missing_at_start_then_plugged_in(tmp_path):
         for fd in (master, slave):
             if fd is not None:
                 os.close(fd)
+
+
+def test_a_device_failing_its_setup_is_missing_with_the_reason_and_retried():
+    emu = GasBridgeEmulator()  # one channel
+    bridge = GasBridge(emu.path, [Channel("a"), Channel("b")])  # the config names two
+    try:
+        bridge.open_retrying()
+        assert bridge.wait_attempted(5.0) is False
+        assert bridge.faults() == ("missing:gas",) and "has 1 channels, config names 2" in bridge.last_error
+        wait_for(lambda: bridge.attempts >= 2, timeout=3.0)  # tried again after the back-off
+        assert bridge.status() == "missing" and bridge.connects == 0
+    finally:
+        bridge.close()
+        emu.close()
