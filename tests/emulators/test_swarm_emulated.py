@@ -88,3 +88,74 @@ def test_emulated_swarm_forms_its_cross_wind_line(swarm):
     # the robots moved because their Roomba emulators were told to, through the drivers
     assert all(em.roomba.mode == 2 for em in ems.values())
     assert all(em.roomba.commands_seen.count("DRIVE_DIRECT") > 20 for em in ems.values())
+
+
+def test_agent_boots_with_its_roomba_unplugged_then_drives_once_plugged_in(tmp_path):
+    """Issue 14 item 4, driver side, through a real swarmd process: with the base absent the agent
+    still comes up (liveliness token), reports missing:roomba, and once the base is plugged in
+    the fault clears and the robot drives."""
+    import threading
+
+    from swarmd import keys, messages
+
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    router = open_session(ZenohSettings(mode="router", listen=[endpoint], gossip=False))
+    world = World({"arena": {"width_m": 12.0, "height_m": 10.0}, "wind": {"speed_mps": WIND},
+                   "plume": {"source_xy": [1.0, 5.0]}}, seed=2)
+    world.add_robot("r0", (8.0, 1.5, math.pi / 2))  # out of the plume: it searches, up-wind
+    em = EmulatedRobot(world, "r0")
+    em.roomba.unplug()
+    loop = RealtimeLoop(world, {"r0": em}, router, SWARM).start()
+    events, tokens, lock = [], [], threading.Lock()
+    drops = messages.DropCounter()
+
+    def on_event(sample):
+        msg = messages.receive_sample("event", sample, drops)
+        if msg is not None:
+            with lock:
+                events.append((msg["kind"], msg["detail"]))
+
+    subs = [router.declare_subscriber(keys.event_all(SWARM), on_event),
+            router.liveliness().declare_subscriber(keys.liveliness_all(SWARM), lambda s: tokens.append(str(s.key_expr)),
+                                                   history=True)]
+    cfg = {"robot_id": "r0", "swarm_id": SWARM, "driver": driver_config(em), "law": {"name": "eq9"},
+           "control": {"upwind": True},  # alone, the robot moves only with the up-wind goal (eq 17)
+           "zenoh": {"mode": "client", "connect": [endpoint], "gossip": False},
+           "agent": {"autostart": True, "watchdog": False}}
+    path = tmp_path / "r0.toml"
+    path.write_text(toml_text(cfg))
+    log = open(tmp_path / "r0.log", "wb")
+    proc = subprocess.Popen([sys.executable, "-m", "swarmd.cli.agent_main", "--config", str(path)],
+                            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+    def wait(pred, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            assert proc.poll() is None, (tmp_path / "r0.log").read_text()[-2000:]
+            with lock:
+                if pred():
+                    return
+            time.sleep(0.05)
+        raise AssertionError(f"not in time; events {events}\n" + (tmp_path / "r0.log").read_text()[-2000:])
+
+    try:
+        wait(lambda: tokens and ("fault", "missing:roomba") in events, 20.0)
+        start = world.poses()["r0"].copy()
+        time.sleep(0.5)
+        assert np.allclose(world.poses()["r0"], start)  # nothing to drive, nothing moved
+        em.roomba.replug()
+        wait(lambda: ("fault_cleared", "missing:roomba") in events, 10.0)
+        assert em.roomba.mode == 2  # Safe: the driver took control on the new link
+        wait(lambda: np.hypot(*(world.poses()["r0"][:2] - start[:2])) > 0.05, 15.0)
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        for s in subs:
+            s.undeclare()
+        loop.stop()
+        em.close()
+        router.close()
