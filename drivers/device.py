@@ -3,8 +3,9 @@ serial anemometer). It owns what they share, so that each driver keeps only its 
 
 * the transport (drivers/transport.py) and one reader thread feeding `on_data()`;
 * connecting: `open()` connects now and raises DriverFault saying what is wrong (bring-up,
-  `swarm probe`); `open_retrying()` never fails because the device is absent or fails its handshake:
-  the device is reported `missing` and the reader thread keeps trying until it appears;
+  `swarm probe`); `open_retrying()` never fails because the device is absent or fails its
+  handshake: the device is reported `missing` and the reader thread keeps trying until it
+  appears (`wait_attempted()` waits for the first try);
 * reconnecting after an unplug: the thread polls for the port path every `retry_s` and runs
   the whole `setup()` again once it is back; attempts that fail (a port that is there but does
   not answer) back off, doubling up to `retry_max_s`;
@@ -24,7 +25,7 @@ serial anemometer). It owns what they share, so that each driver keeps only its 
 Subclasses implement `setup()` (bring the device up on a freshly opened port: identify,
 configure, start streaming; raise DriverFault if it does not answer) and `on_data(data, now)`
 (parse what the reader read; call `publish()` with each new sample). They may override
-`on_link()` (reset parsers before a new link) and `goodbye()`.
+`on_link()` (reset parsers before a new link), `on_lost()` and `goodbye()`.
 """
 
 from __future__ import annotations

@@ -6,6 +6,8 @@ The serial anemometer speaks NMEA 0183 MWV (`$WIMWV,<angle>,<R|T>,<speed>,<M|N|K
 output of most ultrasonic anemometers: the angle is where the wind comes FROM, in degrees
 clockwise from the bow. R (relative) readings are apparent wind; the robot's own velocity is added
 back to get the air velocity over the ground. Bad sentences and messages are counted and dropped.
+The anemometer is a SerialDevice (drivers/device.py): missing at boot, unplugged and replugged
+like the other serial devices.
 """
 
 from __future__ import annotations
