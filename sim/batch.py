@@ -32,8 +32,9 @@ import numpy as np
 
 from drivers.sim_protocol import received_angles
 from sim.config import WorldConfig
-from sim.spatial import close_pairs, directed
-from sim.trial import TrialRecorder, TrialSetup, control_params, deep_merge, nominal_d1, release_region, wind_direction
+from sim.spatial import PairCache
+from sim.trial import (TrialRecorder, TrialSetup, control_params, deep_merge, nominal_d1, place_robots, release_region,
+                       wind_direction)
 from sim.world import BatchWorld, World
 from swarmd.config import AgentSettings
 from swarmd.control.brain import BrainState, Neighbours, brain_step, control_dt
@@ -77,6 +78,10 @@ class BatchEngine:
         self.laser_reach = laser_reach
         self.max_batch = max(1, int(max_batch))
         self.period = 1.0 / AgentSettings().rate_hz  # the agent's nominal control period
+        self._peer_pairs = PairCache(skin=0.3)
+        #: seconds spent per phase of a tick, summed over every tick run (bench/batch_speed.py)
+        self.timings: dict[str, float] = {"observe": 0.0, "neighbours": 0.0, "brain": 0.0, "record": 0.0,
+                                          "step": 0.0, "ticks": 0}
         self._trials = 0
 
     def __enter__(self) -> "BatchEngine":
@@ -130,8 +135,8 @@ class BatchEngine:
         world = BatchWorld(cfg, [s.seed for s in setups], laser_reach_m=self._reach(params, cfg))
         ids = self.robot_ids
         n = len(ids)
-        regions = [s.release_region or release_region(cfg, n) for s in setups]
-        world.random_release(ids, regions, setup0.min_separation_m)
+        regions = [None if s.initial_poses is not None else (s.release_region or release_region(cfg, n)) for s in setups]
+        place_robots(world, setup0, ids, regions)
         d1 = nominal_d1(setup0, cfg, self.law)
         recorders = [TrialRecorder(s, ids, d1, wind_direction(cfg), world.dt) for s in setups]
         trial_ids = []
@@ -146,23 +151,40 @@ class BatchEngine:
         outcomes: dict[int, dict] = {}
         angles = received_angles(world.beam_angles)
         view = World.of(world) if len(setups) == 1 else None
+        clock = time.perf_counter
+        tm = self.timings
+        t0 = clock()
         obs = world.observation()
+        tm["observe"] += clock() - t0
         while live:
             b = len(live)
+            t0 = clock()
             pose = obs["pose"].reshape(-1, 3)
             wind = obs["wind"].reshape(-1, 2)
             t = np.full(b * n, float(obs["t"]))
             neighbours = self._neighbours(params, pose, wind, b, n)
+            t1 = clock()
             dt = control_dt(t, last_t, self.period)
             ranges = obs["ranges"].reshape(b * n, -1)
             v, omega, state, _diag = brain_step(params, self.law, state, pose, wind, neighbours, ranges, angles, dt)
             last_t = t
             cmds = np.stack([v, omega], axis=-1).reshape(b, n, 2)
             tick = int(obs["tick"])
+            t2 = clock()
             self._detection_events(obs, live, detecting, ids, events)
             for k, s in enumerate(live):
                 recorders[s].record(tick, float(obs["t"]), obs["pose"][k], obs["gas"][k], obs["detection"][k], cmds[k])
-            obs, _info = world.step(cmds)
+            t3 = clock()
+            world.step(cmds, observe=False)
+            t4 = clock()
+            obs = world.observation()
+            t5 = clock()
+            tm["neighbours"] += t1 - t0
+            tm["brain"] += t2 - t1
+            tm["record"] += t3 - t2
+            tm["step"] += t4 - t3
+            tm["observe"] += t5 - t4
+            tm["ticks"] += 1
             if progress is not None:
                 progress(view)
             done = [k for k, s in enumerate(live) if recorders[s].finished(world.t)]
@@ -195,8 +217,7 @@ class BatchEngine:
         w = np.where(finite[:, None], wind, 0.0)
         speed = np.hypot(w[:, 0], w[:, 1])
         reach = float(np.max(params.distances(speed, self.law)[2]))
-        i, j = close_pairs(pose[:, :2], np.repeat(np.arange(b), n), reach * (1 + 1e-9) + 1e-12)
-        owner, other = directed(i, j)
+        owner, other = self._peer_pairs.edges(pose[:, :2], np.repeat(np.arange(b), n), reach * (1 + 1e-9) + 1e-12)
         return Neighbours(owner, pose[other, :2])
 
     def _detection_events(self, obs, live, detecting, ids, events) -> None:

@@ -27,7 +27,8 @@ import numpy as np
 from sim.agents import AgentProcesses, agent_config
 from sim.config import WorldConfig
 from sim.server import SimServer
-from sim.trial import TrialRecorder, TrialSetup, deep_merge, nominal_d1, release_region, trial_params, wind_direction
+from sim.trial import (TrialRecorder, TrialSetup, deep_merge, nominal_d1, place_robots, release_region, trial_params,
+                       wind_direction)
 from sim.world import World
 from swarmd.bus import open_session
 from swarmd.errors import ConfigError, SwarmdError
@@ -150,8 +151,8 @@ class SimSwarm:
         ids = sorted(self.server.alive() & set(self.robot_ids))
         if not ids:
             raise SwarmdError("no live agents to run a trial with")
-        region = setup.release_region or release_region(cfg, len(ids))
-        world.random_release(ids, region, setup.min_separation_m)
+        region = None if setup.initial_poses is not None else (setup.release_region or release_region(cfg, len(ids)))
+        place_robots(world, setup, ids, region)
         srv = self.server
         srv.set_world(world)
         srv.events.clear()

@@ -87,11 +87,12 @@ class Laser:
         return cls(cfg.beams, cfg.fov_rad, cfg.range_min_m, cfg.range_max_m, cfg.noise_std_m)
 
     def scan_all(self, arena, poses: np.ndarray, radius: float, reach: float | None = None,
-                 normals: np.ndarray | None = None) -> np.ndarray:
+                 normals: np.ndarray | None = None, pairs=None) -> np.ndarray:
         """(B, N, M) ranges of every robot of every trial; poses (B, N, 3).
 
         `reach` (<= range_max) stops the rays early: beyond it every beam reads "no return". The
-        batch engine uses it when the brain ignores anything farther (docs/world.md)."""
+        batch engine uses it when the brain ignores anything farther (docs/world.md). `pairs`
+        (a sim.spatial.PairCache) finds the robots each one can see."""
         from sim.spatial import close_pairs, directed
 
         b, n = poses.shape[:2]
@@ -102,8 +103,10 @@ class Laser:
         out = np.full((b * n, m), np.inf)
         cast_segments(arena.segments, origins, headings, self.angles, reach, out)
         groups = np.repeat(np.arange(b), n)
-        i, j = close_pairs(origins, groups, reach + radius)
-        owner, target = directed(i, j)
+        if pairs is not None:
+            owner, target = pairs.edges(origins, groups, reach + radius)
+        else:
+            owner, target = directed(*close_pairs(origins, groups, reach + radius), b * n)
         cast_discs(origins, headings, self.angles, origins, owner, target, radius, reach, out)
         if self.noise_std > 0 and normals is not None:
             out = out + self.noise_std * normals.reshape(b * n, m)

@@ -60,15 +60,75 @@ def close_pairs(points, groups=None, radius: float = 1.0) -> tuple[np.ndarray, n
         same = groups[i] == groups[j]
         i, j = i[same], j[same]
     keep = finite[i] & finite[j] & _exact(pts, i, j, radius)
-    i, j = i[keep], j[keep]
-    order = np.lexsort((j, i))
-    return i[order], j[order]
+    return _sorted(i[keep], j[keep], r)
 
 
-def directed(i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _sorted(i: np.ndarray, j: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs sorted by (i, j) through one integer key."""
+    key = np.sort(i * n + j)
+    return key // n, key % n
+
+
+def directed(i: np.ndarray, j: np.ndarray, n: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Both directions of undirected pairs, sorted by (owner, other): the edge lists the brain
-    takes (each robot's peers in index order, i.e. robot-id order)."""
+    takes (each robot's peers in index order, i.e. robot-id order). `n`: the number of points."""
     a = np.concatenate([i, j])
     b = np.concatenate([j, i])
-    order = np.lexsort((b, a))
-    return a[order], b[order]
+    if n is None:
+        n = int(max(a.max(), b.max())) + 1 if len(a) else 1
+    return _sorted(a, b, n)
+
+
+class PairCache:
+    """close_pairs for points that move a little each tick (a Verlet list): the candidates are
+    the pairs within radius + skin when the list was built, and every call decides them again
+    with the exact test, so the answer is always exactly close_pairs(points, groups, radius). The
+    list is rebuilt once any point has moved more than (skin - radius growth) / 2 since, or the
+    points or groups changed."""
+
+    def __init__(self, skin: float):
+        self.skin = float(skin)
+        self._ref: np.ndarray | None = None
+        self._groups: np.ndarray | None = None
+        self._built_radius = -1.0
+        self._ci = self._cj = np.zeros(0, dtype=np.int64)
+        self._dir = None  # (owner, other, candidate index) of the directed candidates, sorted
+        self.rebuilds = 0
+
+    def pairs(self, points, groups, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        i, j, _keep = self._decide(points, groups, radius)
+        return i, j
+
+    def edges(self, points, groups, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        """directed(*pairs(...)) without sorting each call: (owner, other) sorted by owner, then other."""
+        _i, _j, keep = self._decide(points, groups, radius)
+        if self._dir is None:
+            n = len(self._ref)
+            a = np.concatenate([self._ci, self._cj])
+            b = np.concatenate([self._cj, self._ci])
+            src = np.concatenate([np.arange(len(self._ci)), np.arange(len(self._ci))])
+            order = np.argsort(a * n + b, kind="stable")
+            self._dir = (a[order], b[order], src[order])
+        a, b, src = self._dir
+        k = keep[src]
+        return a[k], b[k]
+
+    def _decide(self, points, groups, radius: float):
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        g = np.zeros(len(pts), dtype=np.int64) if groups is None else np.asarray(groups, dtype=np.int64)
+        fresh = (self._ref is None or self._ref.shape != pts.shape or not np.array_equal(self._groups, g))
+        if not fresh:
+            moved = np.sqrt(((pts - self._ref) ** 2).sum(-1))
+            moved = np.where(np.isfinite(moved), moved, np.inf)
+            fresh = 2.0 * float(moved.max(initial=0.0)) + float(radius) > self._built_radius
+        if fresh:
+            self._built_radius = float(radius) + self.skin
+            self._ci, self._cj = close_pairs(pts, g, self._built_radius)
+            self._ref, self._groups = pts.copy(), g.copy()
+            self._dir = None
+            self.rebuilds += 1
+        i, j = self._ci, self._cj
+        if len(i) == 0:
+            return i, j, np.zeros(0, dtype=bool)
+        keep = np.all(np.isfinite(pts[i]), axis=1) & np.all(np.isfinite(pts[j]), axis=1) & _exact(pts, i, j, radius)
+        return i[keep], j[keep], keep

@@ -37,6 +37,8 @@ class TrialSetup:
     d1_m: float | None = None  # None: the spacing law at the trial's wind speed
     world: dict = field(default_factory=dict)  # overrides merged into the swarm's WorldConfig
     release_region: tuple[float, float, float, float] | None = None  # (xmin, xmax, ymin, ymax)
+    #: or the robots' starting poses [x, y, theta], one per robot in id order (no random release)
+    initial_poses: list | None = None
     min_separation_m: float = 0.3
     upwind: bool = False  # the eq 17 up-wind sweep
     seconds: float | None = None  # fixed duration (s of sim time); None = a detection trial
@@ -52,6 +54,10 @@ class TrialSetup:
 
     def check(self) -> None:
         formations.get(self.formation, "formation")
+        if self.initial_poses is not None:
+            poses = np.asarray(self.initial_poses, dtype=float)
+            if poses.ndim != 2 or poses.shape[1] != 3 or not np.all(np.isfinite(poses)):
+                raise ConfigError("initial_poses", self.initial_poses, "must be finite [x, y, theta] rows")
         if self.seconds is not None and not (math.isfinite(self.seconds) and self.seconds > 0):
             raise ConfigError("seconds", self.seconds, "must be a finite number > 0")
         if not isinstance(self.trajectory_stride, int) or self.trajectory_stride < 1:
@@ -82,6 +88,19 @@ def control_params(base_control: dict, setup: TrialSetup, cfg: WorldConfig, law:
     params = ControlParams.from_dict({**dict(base_control), **trial_params(setup, cfg)}, origin="control")
     params.check_law(law)
     return params
+
+
+def place_robots(world, setup: TrialSetup, robot_ids: list[str], region) -> None:
+    """Put a trial's robots in the world (a World or a BatchWorld): at the setup's initial poses,
+    or at random in `region` (one region, or one per trial of a BatchWorld)."""
+    if setup.initial_poses is not None:
+        poses = np.asarray(setup.initial_poses, dtype=float)
+        if len(poses) != len(robot_ids):
+            raise ConfigError("initial_poses", len(poses), f"gives poses for {len(poses)} robots, the run has {len(robot_ids)}")
+        for rid, pose in zip(robot_ids, poses):
+            world.add_robot(rid, pose)
+    else:
+        world.random_release(robot_ids, region, setup.min_separation_m)
 
 
 def wind_direction(cfg: WorldConfig) -> np.ndarray:

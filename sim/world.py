@@ -41,7 +41,7 @@ from sim.config import WorldConfig
 from sim.kinematics import integrate, limit_speeds, wrap_angle
 from sim.plumes import make_plume
 from sim.sensors import GasSensors, Laser, anemometer, pose_reading
-from sim.spatial import close_pairs
+from sim.spatial import PairCache
 from sim.wind import Wind
 from swarmd.driver import STOP, Command, Observation
 from swarmd.errors import ConfigError
@@ -184,6 +184,8 @@ class BatchWorld:
         self.collisions_robot = np.zeros(b, dtype=np.int64)
         self.collisions_obstacle = np.zeros(b, dtype=np.int64)
         self._scan_cache: tuple[int, np.ndarray] | None = None
+        self._laser_pairs = PairCache(skin=0.25)  # robots a laser can see
+        self._contact_pairs = PairCache(skin=0.1)  # robots that may touch
         self.plumes.orient(self.wind.vectors)
         options = dict(options or {})
         if options.get("poses"):
@@ -276,9 +278,7 @@ class BatchWorld:
         if len(set(ids)) != len(ids):
             raise ConfigError("robot_ids", ids, "contains duplicates")
         regions = self._regions(region)
-        for rid in ids:
-            if rid not in self._ids:
-                self._insert(rid, np.zeros((self.trials, 3)))
+        self._insert_many([rid for rid in ids if rid not in self._ids])
         moving = set(ids)
         for b in range(self.trials):
             fixed = np.array([self.pose[b, i, :2] for i, r in enumerate(self._ids) if r not in moving]).reshape(-1, 2)
@@ -293,9 +293,28 @@ class BatchWorld:
         self._scan_cache = None
 
     def _release_trial(self, b: int, n: int, region, sep: float, fixed: np.ndarray) -> list[np.ndarray]:
+        """n poses in `region` for trial b, in order, from its release stream: candidates come in
+        blocks; the first of a block at least `sep` from every robot placed so far (a grid of
+        cells of side `sep` finds those near it) and clear of obstacles is taken."""
         xmin, xmax, ymin, ymax = region
         rng = self._release_rngs[b]
         cells = self._release_cells(region)
+        grid: dict[tuple[int, int], list[np.ndarray]] = {}
+
+        def cell(p) -> tuple[int, int]:
+            return int(math.floor(p[0] / sep)) if sep > 0 else 0, int(math.floor(p[1] / sep)) if sep > 0 else 0
+
+        def far_enough(p) -> bool:
+            cx, cy = cell(p)
+            for dx in (-1, 0, 1):
+                for dy in (-1, 0, 1):
+                    for q in grid.get((cx + dx, cy + dy), ()):
+                        if (p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2 < sep * sep:
+                            return False
+            return True
+
+        for q in fixed:
+            grid.setdefault(cell(q), []).append(q)
         placed: list[np.ndarray] = []
         for _ in range(n):
             tried = 0
@@ -313,18 +332,12 @@ class BatchWorld:
                     xy = np.clip(xy, [xmin, ymin], [xmax, ymax])
                 heading = rng.uniform(-math.pi, math.pi, k)
                 tried += k
-                others = np.vstack([fixed, *[p[None, :2] for p in placed]]) if placed else fixed
-                ok = np.ones(k, dtype=bool)
-                if len(others):
-                    d2 = ((xy[:, None, :] - others[None]) ** 2).sum(-1)
-                    ok &= ~(d2 < sep * sep).any(axis=1)
-                cand = np.flatnonzero(ok)
-                if len(cand):
-                    clear = self.arena.clearance(xy[cand], self.radius) >= 0
-                    cand = cand[clear]
-                if len(cand):
-                    c = int(cand[0])
-                    placed.append(np.array([xy[c, 0], xy[c, 1], heading[c]]))
+                clear = self.arena.clearance(xy, self.radius) >= 0
+                c = next((c for c in np.flatnonzero(clear) if far_enough(xy[c])), None)
+                if c is not None:
+                    p = np.array([xy[c, 0], xy[c, 1], heading[c]])
+                    placed.append(p)
+                    grid.setdefault(cell(p), []).append(p[:2])
                     break
         return placed
 
@@ -352,9 +365,9 @@ class BatchWorld:
 
     # ------------------------------------------------------------------ time
 
-    def step(self, commands=None):
+    def step(self, commands=None, observe: bool = True):
         """Advance every trial by dt. `commands` (B, N, 2) [v, omega], or None (all stop).
-        Returns (observations, info)."""
+        Returns (observations, info) (None with observe=False: the caller reads them later)."""
         b, n = self.trials, len(self._ids)
         dt = self.dt
         rc = self.cfg.robot
@@ -385,7 +398,7 @@ class BatchWorld:
                          if self.cfg.gas.noise_std > 0 else None)
             self.gas.update(self.plumes.sample(xy, winds, patch), dt, gas_noise)
         self._scan_cache = None
-        return self.observation(), self.info()
+        return (self.observation(), self.info()) if observe else None
 
     def _resolve_collisions(self, new: np.ndarray) -> None:
         """Revert blocked moves in `new` (in place) and count contacts that start this tick.
@@ -397,11 +410,12 @@ class BatchWorld:
         r = self.radius
         flat_new = new[..., :2].reshape(-1, 2)
         flat_old = old[..., :2].reshape(-1, 2)
-        hit_obstacle = (self.arena.clearance(flat_new, r) < 0).reshape(b, n)
+        clear_new = self.arena.clearance(flat_new, r)
+        hit_obstacle = (clear_new < 0).reshape(b, n)
         blocked = hit_obstacle.reshape(-1).copy()
         groups = np.repeat(np.arange(b), n)
         move = float(np.sqrt(((flat_new - flat_old) ** 2).sum(-1)).max()) if len(flat_new) else 0.0
-        ci, cj = close_pairs(flat_old, groups, 2 * r + 2 * move + 1e-9)
+        ci, cj = self._contact_pairs.pairs(flat_old, groups, 2 * r + 2 * move + 1e-9)
         struck = np.zeros(len(ci), dtype=bool)
         while len(ci):
             pos = np.where(blocked[:, None], flat_old, flat_new)
@@ -421,7 +435,11 @@ class BatchWorld:
         slack = self.cfg.robot.v_max_mps * self.dt
         # obstacles
         self.collisions_obstacle += (hit_obstacle & ~self._touching_obstacle).sum(axis=1)
-        still_close = (self.arena.clearance(new[..., :2].reshape(-1, 2), r) < slack).reshape(b, n)
+        flat_blocked = blocked.reshape(-1)
+        if flat_blocked.any():  # reverted robots stand where they stood: their clearance again
+            clear_new = clear_new.copy()
+            clear_new[flat_blocked] = self.arena.clearance(flat_old[flat_blocked], r)
+        still_close = (clear_new < slack).reshape(b, n)
         self._touching_obstacle = hit_obstacle | (self._touching_obstacle & still_close)
         # robot pairs, keyed (trial*N + i)*N + j with i < j robot indices
         si, sj = ci[struck], cj[struck]
@@ -459,7 +477,7 @@ class BatchWorld:
             normals = (noise.normals(self.keys, self._rkeys, self.tick, noise.LASER, len(self.laser.angles))
                        if self.laser.noise_std > 0 else None)
             reach = self.laser_reach_m if self.laser.noise_std == 0 else None
-            out = self.laser.scan_all(self.arena, self.pose, self.radius, reach, normals)
+            out = self.laser.scan_all(self.arena, self.pose, self.radius, reach, normals, self._laser_pairs)
         self._scan_cache = (self.tick, out)
         return out
 
@@ -554,6 +572,33 @@ class BatchWorld:
         self.true_c = np.insert(self.true_c, i, 0.0, axis=1)
         self.gas.insert(i)
         self._renumber_pairs(n, lambda k: np.where(k >= i, k + 1, k), grow=True)
+        self._scan_cache = None
+
+    def _insert_many(self, robot_ids: list[str]) -> None:
+        """Add robots (at the origin, to be placed) in one pass; contacts are forgotten."""
+        if not robot_ids:
+            return
+        ids = sorted(set(self._ids) | set(robot_ids))
+        old = {rid: i for i, rid in enumerate(self._ids)}
+        src = np.array([old.get(rid, -1) for rid in ids])
+        keep = src >= 0
+        b, n = self.trials, len(ids)
+
+        def grow(a, fill, tail=()):
+            out = np.full((b, n, *tail), fill, dtype=a.dtype)
+            out[:, keep] = a[:, src[keep]]
+            return out
+
+        self.pose = grow(self.pose, 0.0, (3,))
+        self.vel = grow(self.vel, 0.0, (2,))
+        self.blocked = grow(self.blocked, False)
+        self._touching_obstacle = grow(self._touching_obstacle, False)
+        self.true_c = grow(self.true_c, 0.0)
+        g = self.gas
+        g.level, g.reading, g.detected = grow(g.level, 0.0), grow(g.reading, 0.0), grow(g.detected, False)
+        self._ids = ids
+        self._rkeys = np.array([noise.robot_key(r) for r in ids], dtype=np.uint64)
+        self._touching_pairs = np.zeros(0, dtype=np.int64)
         self._scan_cache = None
 
     def _renumber_pairs(self, n_old: int, shift, drop: int | None = None, grow: bool = False) -> None:
@@ -658,7 +703,7 @@ class World:
             if rid not in ids:
                 raise ConfigError("commands", rid, "no such robot in the world")
         cmd = np.array([[_command_tuple(rid, commands.get(rid, STOP)) for rid in ids]]).reshape(1, len(ids), 2)
-        self.batch.step(cmd)
+        self.batch.step(cmd, observe=False)
 
     # ---- sensing
     def wind_at(self, xy) -> np.ndarray:

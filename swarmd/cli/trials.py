@@ -83,18 +83,25 @@ def _store(path: str, must_exist: bool = True):
     return CampaignStore(path)
 
 
-def _execute(store, campaign_id: int, spec, args) -> int:
+def _open_executor(spec, args):
+    """The executor a batch-engine campaign runs on, connected before anything is planned (an
+    unreachable cluster fails with one line and leaves the database as it was); None for the
+    processes engine and hardware."""
+    from swarmd.supervisor.executors import make_executor, parse_executor
+
+    if spec.mode == "sim" and args.engine == "batch":
+        parse_executor(args.executor)
+        return make_executor(args.executor)
+    if args.executor != "local":
+        raise ConfigError("--executor", args.executor, "only the batch engine runs on an executor")
+    return None
+
+
+def _execute(store, campaign_id: int, spec, args, executor) -> int:
     import signal
 
     from swarmd.supervisor.campaign import execute, execute_batches
-    from swarmd.supervisor.executors import make_executor, parse_executor
     from swarmd.supervisor.runner import make_runner
-
-    batched = spec.mode == "sim" and args.engine == "batch"
-    if batched:
-        parse_executor(args.executor)  # a bad --executor fails before anything runs
-    elif args.executor != "local":
-        raise ConfigError("--executor", args.executor, "only the batch engine runs on an executor")
 
     def _interrupt(signum, frame):
         raise KeyboardInterrupt
@@ -103,13 +110,9 @@ def _execute(store, campaign_id: int, spec, args) -> int:
     # campaign cleanly: the agents are shut down, the current trial stays pending for resume.
     signal.signal(signal.SIGTERM, _interrupt)
     signal.signal(signal.SIGINT, _interrupt)
-    if batched:
-        executor = make_executor(args.executor)
-        try:
-            counts = execute_batches(store, campaign_id, spec, executor, progress=not args.no_progress,
-                                     limit=args.limit)
-        finally:
-            executor.close()
+    if executor is not None:
+        counts = execute_batches(store, campaign_id, spec, executor, progress=not args.no_progress,
+                                 limit=args.limit)
     else:
         runner = make_runner(spec, store, quiet=not args.verbose)
         try:
@@ -155,14 +158,20 @@ def cmd_run(args) -> int:
         spec = spec.with_repetitions(args.repeats)
     if spec.mode == "sim":
         check_worlds(spec)
-    with StoreLock(args.db), _store(args.db, must_exist=False) as store:
-        for camp in store.unfinished():
-            if camp["spec_sha256"] == spec.sha256():
-                raise ConfigError("--db", args.db, f"campaign {camp['id']} ({camp['name']}) with this spec is "
-                                  f"unfinished: continue it with `swarm trials resume --db {args.db}`")
-        cid = store.create_campaign(spec, Path(args.spec).read_text())
-        print(f"campaign {cid}: {spec.name}, {store.counts(cid)['total']} trials planned in {args.db}", file=sys.stderr)
-        return _execute(store, cid, spec, args)
+    executor = _open_executor(spec, args)
+    try:
+        with StoreLock(args.db), _store(args.db, must_exist=False) as store:
+            for camp in store.unfinished():
+                if camp["spec_sha256"] == spec.sha256():
+                    raise ConfigError("--db", args.db, f"campaign {camp['id']} ({camp['name']}) with this spec is "
+                                      f"unfinished: continue it with `swarm trials resume --db {args.db}`")
+            cid = store.create_campaign(spec, Path(args.spec).read_text())
+            print(f"campaign {cid}: {spec.name}, {store.counts(cid)['total']} trials planned in {args.db}",
+                  file=sys.stderr)
+            return _execute(store, cid, spec, args, executor)
+    finally:
+        if executor is not None:
+            executor.close()
 
 
 def cmd_resume(args) -> int:
@@ -182,9 +191,14 @@ def cmd_resume(args) -> int:
             camp = unfinished[0]
         spec = store.spec_of(camp["id"])
         counts = store.counts(camp["id"])
-        print(f"campaign {camp['id']}: {camp['name']}, resuming with {counts['total'] - counts['done']} of "
-              f"{counts['total']} trials to run", file=sys.stderr)
-        return _execute(store, camp["id"], spec, args)
+        executor = _open_executor(spec, args)
+        try:
+            print(f"campaign {camp['id']}: {camp['name']}, resuming with {counts['total'] - counts['done']} of "
+                  f"{counts['total']} trials to run", file=sys.stderr)
+            return _execute(store, camp["id"], spec, args, executor)
+        finally:
+            if executor is not None:
+                executor.close()
 
 
 def _print_rows(header: list[str], rows: list[list]) -> None:

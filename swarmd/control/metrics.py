@@ -39,25 +39,18 @@ def _check(positions, wind_dir, d1_m) -> tuple[np.ndarray, np.ndarray]:
 
 def count_groups(positions, link_m: float) -> int:
     """Connected components of the graph linking robots no more than `link_m` apart."""
-    pos = np.asarray(positions, dtype=float)
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    pos = np.asarray(positions, dtype=float).reshape(-1, 2)
     n = len(pos)
     if n == 0:
         return 0
-    adj = np.linalg.norm(pos[:, None] - pos[None, :], axis=-1) <= link_m
-    seen = np.zeros(n, dtype=bool)
-    groups = 0
-    for start in range(n):
-        if seen[start]:
-            continue
-        groups += 1
-        stack = [start]
-        seen[start] = True
-        while stack:
-            i = stack.pop()
-            for j in np.flatnonzero(adj[i] & ~seen):
-                seen[j] = True
-                stack.append(j)
-    return groups
+    pairs = cKDTree(pos).query_pairs(float(link_m), output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else \
+        coo_matrix((n, n))
+    return int(connected_components(graph, directed=False)[0])
 
 
 def formation_error(positions, wind_dir, d1_m: float, link_m: float | None = None) -> dict:
@@ -107,9 +100,9 @@ def nearest_neighbour_metrics(positions, d1_m: float) -> dict:
     out = {"n_robots": n, "d1_m": float(d1_m), "nn_mean_m": 0.0, "nn_rel_error": 0.0, "nn_max_rel_error": 0.0}
     if n < 2:
         return out
-    dist = np.linalg.norm(pos[:, None] - pos[None, :], axis=-1)
-    np.fill_diagonal(dist, np.inf)
-    nn = dist.min(axis=1)
+    from scipy.spatial import cKDTree
+
+    nn = cKDTree(pos).query(pos, k=2)[0][:, 1]
     rel = np.abs(nn - d1_m) / d1_m
     out.update(nn_mean_m=float(nn.mean()), nn_rel_error=float(rel.mean()), nn_max_rel_error=float(rel.max()))
     return out

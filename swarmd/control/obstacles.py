@@ -33,14 +33,19 @@ def obstacle_force(
         raise ValueError(f"ranges {r.shape} and angles {a.shape} differ in beam count")
     if r.shape[-1] == 0:
         return np.zeros(np.broadcast_shapes(r.shape[:-1], theta.shape) + (2,))
-    valid = np.isfinite(r) & (r > 0) & np.isfinite(a)
-    clearance = np.where(valid, r - robot_radius, np.inf)
-    if influence is not None:
-        valid &= clearance <= influence
-    clearance = np.maximum(np.where(valid, clearance, 1.0), min_clearance)
-    mag = np.where(valid, c1 / clearance**n, 0.0)
-    world = np.where(valid, a, 0.0) + theta[..., None]
+    shape = np.broadcast_shapes(r.shape[:-1], theta.shape)
+    r = np.broadcast_to(r, shape + r.shape[-1:]).reshape(-1, r.shape[-1])
+    a = np.broadcast_to(a, r.shape) if a.ndim == 1 else np.broadcast_to(a, shape + a.shape[-1:]).reshape(r.shape)
+    th = np.broadcast_to(theta, shape).reshape(-1)
+    clearance = r - robot_radius
+    valid = np.isfinite(r) & (r > 0) & np.isfinite(a) & (clearance <= (np.inf if influence is None else influence))
+    # Only the beams that feel something are computed (most beams of most robots see nothing
+    # near); each robot's sum runs over its beams in beam order (np.bincount), the same
+    # arithmetic whether one robot or thousands are computed at once.
+    rows, cols = np.nonzero(valid)
+    mag = c1 / np.maximum(clearance[rows, cols], min_clearance) ** n
+    world = a[rows, cols] + th[rows]
     # The hit point lies along the beam; the vector toward the centre points back along it.
-    fx = -(mag * np.cos(world)).sum(axis=-1)
-    fy = -(mag * np.sin(world)).sum(axis=-1)
-    return np.stack([fx, fy], axis=-1)
+    fx = -np.bincount(rows, weights=mag * np.cos(world), minlength=len(r))
+    fy = -np.bincount(rows, weights=mag * np.sin(world), minlength=len(r))
+    return np.stack([fx, fy], axis=-1).reshape(shape + (2,))

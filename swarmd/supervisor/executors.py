@@ -52,10 +52,12 @@ class DaskExecutor:
             raise ConfigError("--executor", f"dask:{address}", f"cannot reach the Dask scheduler ({exc})") from None
         self.name = f"dask:{address}"
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})))
+        # pure=False: a resubmitted configuration runs again rather than reusing a lost result;
+        # retries=1: Dask itself reruns a task whose worker died once before the campaign sees it
+        self.pool = self.client.get_executor(pure=False, retries=1)
 
     def submit(self, fn, *args):
-        # pure=False: a resubmitted configuration runs again rather than reusing a lost result
-        return self.client.submit(fn, *args, pure=False, retries=1)
+        return self.pool.submit(fn, *args)
 
     def close(self) -> None:
         self.client.close()

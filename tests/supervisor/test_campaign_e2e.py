@@ -1,6 +1,7 @@
-"""A small campaign end to end through the real system (sim server + swarmd agent processes over
-Zenoh on loopback), on a real SQLite file; then a supervisor killed with SIGKILL mid-campaign and
-resumed: every trial appears exactly once."""
+"""A small campaign end to end through the real system (`--engine processes`: sim server + swarmd
+agent processes over Zenoh on loopback), on a real SQLite file; then a supervisor killed with
+SIGKILL mid-campaign and resumed: every trial appears exactly once. (The batch engine and the
+executors have their own tests in test_executors.py.)"""
 
 import json
 import os
@@ -54,7 +55,7 @@ def test_small_campaign_end_to_end(tmp_path):
     spec = tmp_path / "e2e.toml"
     spec.write_text(SPEC.format(reps=2))
     db = tmp_path / "results.sqlite"
-    run = _cli("run", str(spec), "--db", str(db), "--no-progress")
+    run = _cli("run", str(spec), "--db", str(db), "--no-progress", "--engine", "processes")
     assert run.returncode == 0, run.stderr
     with CampaignStore(db) as store:
         (camp,) = store.campaigns()
@@ -95,7 +96,7 @@ def test_sigkill_mid_campaign_then_resume(tmp_path):
     db = tmp_path / "results.sqlite"
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.Popen([sys.executable, "-m", "swarmd.cli", "trials", "run", str(spec), "--db", str(db),
-                             "--no-progress"], cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+                             "--no-progress", "--engine", "processes"], cwd=REPO, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     done = 0
     deadline = time.monotonic() + 300
@@ -124,7 +125,7 @@ def test_sigkill_mid_campaign_then_resume(tmp_path):
     with CampaignStore(db) as store:
         before = {r["id"]: (r["status"], r["seed"], r["success"]) for r in store.trials(1)}
     assert 3 <= sum(s == "done" for s, _, _ in before.values()) < 10
-    resumed = _cli("resume", "--db", str(db), "--no-progress")
+    resumed = _cli("resume", "--db", str(db), "--no-progress", "--engine", "processes")
     assert resumed.returncode == 0, resumed.stderr
     with CampaignStore(db) as store:
         rows = store.trials(1)
