@@ -3,7 +3,9 @@
 Observation (server -> robot, key sim/<swarm>/robots/<robot>/obs), a msgpack map:
     v=1, tick:int, t:float (s), pose:[x,y,theta], velocity:[v,omega], wind:[u,v] (world frame),
     gas:float, detection:bool, swarm_size:int, faults:[str], ranges: bytes (float32 LE, inf = no
-    return), angle_min:float, angle_step:float (robot frame, rad; beam i at angle_min + i*angle_step)
+    return), angle_min:float, angle_step:float (robot frame, rad; beam i at angle_min + i*angle_step),
+    epoch:int (changes whenever the world's roster does), members:[str] (optional: the roster, sent
+    in a robot's first observation of each epoch; the robots the lockstep barrier waits for)
 Command (robot -> server, key sim/<swarm>/robots/<robot>/cmd):
     v=1, robot:str, tick:int (the observation it answers), lin:float (m/s), ang:float (rad/s)
 
@@ -18,6 +20,7 @@ import numpy as np
 
 from swarmd.driver import Command, Observation
 from swarmd.errors import BadMessage
+from swarmd.keys import ID_PATTERN
 from swarmd.messages import field_bool, field_int, field_num, field_robot, field_vec, pack, unpack_map
 
 MAX_BEAMS = 4096
@@ -48,7 +51,11 @@ def received_ranges(ranges) -> np.ndarray:
     return np.asarray(ranges, dtype="<f4").astype(float)
 
 
-def encode_obs(obs: Observation) -> bytes:
+#: the most robots a roster may list
+MAX_MEMBERS = 4096
+
+
+def encode_obs(obs: Observation, members: list[str] | None = None, epoch: int = 0) -> bytes:
     ranges = np.asarray(obs.ranges, dtype="<f4").reshape(-1)
     angle_min, angle_step = wire_beams(obs.range_angles)
     body = {
@@ -64,7 +71,10 @@ def encode_obs(obs: Observation) -> bytes:
         "ranges": ranges.tobytes(),
         "angle_min": angle_min,
         "angle_step": angle_step,
+        "epoch": int(epoch),
     }
+    if members is not None:
+        body["members"] = list(members)
     return pack("sim_obs", body)
 
 
@@ -81,6 +91,13 @@ def decode_obs(payload: bytes) -> Observation:
     faults = d.get("faults", [])
     if not isinstance(faults, list) or len(faults) > 16 or not all(isinstance(f, str) and len(f) < 64 for f in faults):
         raise BadMessage("bad_field", "faults must be a short list of strings")
+    extra: dict = {"epoch": field_int(d, "epoch", required=False, default=0, lo=0)}
+    if "members" in d:
+        members = d["members"]
+        if not isinstance(members, list) or len(members) > MAX_MEMBERS or not all(
+                isinstance(m, str) and ID_PATTERN.match(m) for m in members):
+            raise BadMessage("bad_field", "members must be a list of robot ids")
+        extra["members"] = tuple(members)
     return Observation(
         t=field_num(d, "t"),
         pose=np.array(field_vec(d, "pose", 3)),
@@ -93,6 +110,7 @@ def decode_obs(payload: bytes) -> Observation:
         faults=tuple(faults),
         tick=field_int(d, "tick", lo=0),
         swarm_size=field_int(d, "swarm_size", lo=0),
+        extra=extra,
     )
 
 

@@ -155,8 +155,6 @@ class SimSwarm:
         place_robots(world, setup, ids, region)
         srv = self.server
         srv.set_world(world)
-        srv.events.clear()
-        srv.lost.clear()
         self._trials += 1
         trial_id = f"{self.swarm_id}-{self._trials}"
         params = trial_params(setup, cfg)
@@ -164,7 +162,7 @@ class SimSwarm:
         missing = srv.wait_events("reset", trial_id, ids, 30.0)
         if missing:
             raise SwarmdError(f"agents {', '.join(sorted(missing))} did not acknowledge the trial reset")
-        bad = [e for e in srv.events if e["kind"] == "fault" and e["detail"].startswith("bad_params")]
+        bad = srv.events_of("fault", f"bad_params[{trial_id}]")  # from this trial's members only
         if bad:
             raise ConfigError("control", params, bad[0]["detail"])
 

@@ -3,11 +3,17 @@
 One tick:  publish every live robot's observation (sim/<s>/robots/<r>/obs) -> wait until every
 live robot has answered with its command for that tick (sim/<s>/robots/<r>/cmd) -> World.step.
 The server never tells a robot who its neighbours are: robots exchange states among themselves on
-the swarm keys, exactly as on hardware. A robot whose liveliness token disappears is removed from
-the world at the next tick boundary and recorded in `lost`; the others go on.
+the swarm keys, exactly as on hardware. It does tell each robot who is in the run (the roster of
+the world, in the first observation after it changes), so that the robots' lockstep barrier
+waits for exactly those robots. A robot whose liveliness token disappears is removed from the
+world at the next tick boundary and recorded in `lost`; the others go on.
 
 The server's Zenoh session is normally the router the agents connect to (mode "router",
 listening on an explicit loopback endpoint), so one process is the whole infrastructure.
+
+It trusts nobody: commands, events and status are taken only from the run's members, only on
+the key of the message's own robot, commands only for the tick being awaited; events are
+bounded per robot and per trial; every refusal is counted by cause in `drops`.
 """
 
 from __future__ import annotations
@@ -18,18 +24,24 @@ import time
 
 import zenoh
 
-from swarmd.driver import STOP, Command
 from drivers.sim_protocol import decode_cmd, encode_obs
 from sim.world import World
 from swarmd import keys
 from swarmd.bus import publisher
-from swarmd.messages import BadMessage, DropCounter, pack, receive_sample
+from swarmd.driver import STOP, Command
+from swarmd.errors import BadMessage
+from swarmd.messages import DropCounter, pack, receive_sample
 
 log = logging.getLogger("sim.server")
 
+#: events kept per robot per trial (beyond: counted as event:flood and dropped)
+MAX_EVENTS_PER_ROBOT = 2000
+#: how long a tick waits for a live robot's command before going on without it (s)
+CMD_TIMEOUT_S = 30.0
+
 
 class SimServer:
-    def __init__(self, session, swarm_id: str, cmd_timeout_s: float = 10.0):
+    def __init__(self, session, swarm_id: str, cmd_timeout_s: float = CMD_TIMEOUT_S):
         self.session = session
         self.swarm = swarm_id
         self.cmd_timeout_s = cmd_timeout_s
@@ -40,10 +52,15 @@ class SimServer:
         self._waiting_tick: int | None = None
         self._alive: set[str] = set()
         self._dead: set[str] = set()
+        #: the robots that may speak in this run (None before the first trial: anyone may announce a token)
+        self.members: frozenset[str] | None = None
+        self._epoch = 0  # changes whenever the world's roster does
+        self._sent_epoch: dict[str, int] = {}
         self.lost: list[dict] = []  # {"robot", "t_s", "tick"} of robots that died during a run
         self.late_ticks = 0  # ticks that went on without some robot's command (timeout)
-        self.events: list[dict] = []  # every agent event received (validated), in arrival order
-        self.status: dict[str, dict] = {}  # latest status message per robot
+        self.events: list[dict] = []  # every member's event received (validated), in arrival order
+        self._event_counts: dict[str, int] = {}
+        self.status: dict[str, dict] = {}  # latest status message per member
         self._pubs: dict[str, object] = {}
         self._subs = [
             session.declare_subscriber(keys.sim_cmd_all(swarm_id), self._on_cmd),
@@ -54,14 +71,25 @@ class SimServer:
         self._control_pub = publisher(session, keys.control(swarm_id))
 
     # ------------------------------------------------------------------ callbacks
+    def _member(self, robot: str | None, kind: str) -> bool:
+        if robot is None or (self.members is not None and robot not in self.members):
+            self.drops.add(f"{kind}:not_member")
+            return False
+        return True
+
     def _on_cmd(self, sample) -> None:
         try:
             robot, tick, cmd = decode_cmd(sample.payload.to_bytes())
         except BadMessage as exc:
             self.drops.add(f"sim_cmd:{exc.cause}")
             return
+        except Exception:
+            self.drops.add("sim_cmd:bad_payload")
+            return
         if keys.robot_of(str(sample.key_expr)) != robot:
             self.drops.add("sim_cmd:key_mismatch")
+            return
+        if not self._member(robot, "sim_cmd"):
             return
         with self._cond:
             if tick != self._waiting_tick:
@@ -72,14 +100,30 @@ class SimServer:
 
     def _on_event(self, sample) -> None:
         ev = receive_sample("event", sample, self.drops)
-        if ev is not None:
-            with self._cond:
-                self.events.append(ev)
-                self._cond.notify_all()
+        if ev is None:
+            return
+        if keys.robot_of(str(sample.key_expr)) != ev["robot"]:
+            self.drops.add("event:key_mismatch")
+            return
+        if not self._member(ev["robot"], "event"):
+            return
+        with self._cond:
+            n = self._event_counts.get(ev["robot"], 0)
+            if n >= MAX_EVENTS_PER_ROBOT:
+                self.drops.add("event:flood")
+                return
+            self._event_counts[ev["robot"]] = n + 1
+            self.events.append(ev)
+            self._cond.notify_all()
 
     def _on_status(self, sample) -> None:
         st = receive_sample("status", sample, self.drops)
-        if st is not None:
+        if st is None:
+            return
+        if keys.robot_of(str(sample.key_expr)) != st["robot"]:
+            self.drops.add("status:key_mismatch")
+            return
+        if self._member(st["robot"], "status"):
             self.status[st["robot"]] = st
 
     def _on_token(self, sample) -> None:
@@ -92,7 +136,8 @@ class SimServer:
                 self._dead.discard(robot)
             else:
                 self._alive.discard(robot)
-                self._dead.add(robot)
+                if self.members is None or robot in self.members:
+                    self._dead.add(robot)
             self._cond.notify_all()
 
     # ------------------------------------------------------------------ waiting helpers
@@ -132,9 +177,23 @@ class SimServer:
                     return missing
                 self._cond.wait(min(left, 0.2))
 
+    def events_of(self, kind: str, prefix: str = "") -> list[dict]:
+        """The members' events of one kind whose detail starts with `prefix`."""
+        with self._cond:
+            return [e for e in self.events if e["kind"] == kind and e["detail"].startswith(prefix)]
+
     # ------------------------------------------------------------------ the clock
     def set_world(self, world: World) -> None:
-        self.world = world
+        """A new trial: its world, and its robots as the run's members."""
+        with self._cond:
+            self.world = world
+            self.members = frozenset(world.robot_ids)
+            self._dead = {r for r in self._dead if r in self.members}
+            self._epoch += 1
+            self.events.clear()
+            self._event_counts.clear()
+            self.lost.clear()
+            self.status = {r: s for r, s in self.status.items() if r in self.members}
 
     def _obs_pub(self, robot: str):
         pub = self._pubs.get(robot)
@@ -151,6 +210,8 @@ class SimServer:
             w.remove_robot(r)
             self.lost.append({"robot": r, "t_s": w.t, "tick": w.tick})
             log.warning("robot %s lost at t=%.1f s (liveliness token gone); removed from the world", r, w.t)
+        if dead:
+            self._epoch += 1
 
     def tick(self, observations: dict | None = None) -> dict[str, Command]:
         """Run one lockstep tick; returns the commands applied. `observations`, if given, is filled
@@ -161,10 +222,15 @@ class SimServer:
         with self._cond:
             self._cmds = {}
             self._waiting_tick = w.tick
+        roster = list(robots)
         for r, obs in w.observe_all().items():
             if observations is not None:
                 observations[r] = obs
-            self._obs_pub(r).put(encode_obs(obs))
+            members = None
+            if self._sent_epoch.get(r) != self._epoch:
+                members = roster
+                self._sent_epoch[r] = self._epoch
+            self._obs_pub(r).put(encode_obs(obs, members=members, epoch=self._epoch))
         deadline = time.monotonic() + self.cmd_timeout_s
         with self._cond:
             while True:

@@ -49,7 +49,7 @@ class Agent:
         self.params = cfg.control_params()
         self.controller = Controller(self.params, self.law)
         self.drops = DropCounter()
-        self.peers = PeerTable(self.robot, cfg.agent.peer_timeout_s)
+        self.peers = PeerTable(self.robot, cfg.agent.peer_timeout_s, drops=self.drops)
         self._own_session = session is None
         self.session = session
         self.driver = driver
@@ -224,7 +224,7 @@ class Agent:
                 self.event("stop", trial)
             elif cmd in ("params", "reset"):
                 if msg["params"]:
-                    self._set_params(msg["params"])
+                    self._set_params(msg["params"], trial)
                 if cmd == "reset":
                     self.controller.reset()
                     self.peers.clear()
@@ -235,13 +235,13 @@ class Agent:
                     self._last_t = None
                     self.event("reset", trial)
 
-    def _set_params(self, changes: dict) -> None:
+    def _set_params(self, changes: dict, trial: str = "") -> None:
         new = {**self._control_dict, **changes}
         try:
             params = ControlParams.from_dict(new, origin="control")
             params.check_law(self.law)
         except ConfigError as exc:
-            self.event("fault", f"bad_params: {exc}")
+            self.event("fault", f"bad_params[{trial}]: {exc}" if trial else f"bad_params: {exc}")
             self.drops.add("control:bad_params")
             return
         self._control_dict, self.params = new, params
@@ -307,8 +307,7 @@ class Agent:
 
         tick = obs.tick if d.lockstep else None
         if d.lockstep:
-            want = max(0, int(obs.swarm_size or 0) - 1)
-            self.peers.wait_tick(obs.tick, want, self.settings.lockstep_peer_wait_s)
+            self._lockstep_barrier(obs)
         else:
             for r in self.peers.expire(now):
                 self.event("peer_lost", f"{r} (timeout)")
@@ -346,6 +345,17 @@ class Agent:
         if self.settings.watchdog and not d.lockstep:
             self._watchdog_feeder.tick()  # only after a full, healthy iteration
         return obs
+
+    def _lockstep_barrier(self, obs: Observation) -> None:
+        """Wait for this tick's states of exactly the run's members the world holds (the roster the
+        sim server sends), or, without a roster, for swarm_size - 1 peers."""
+        members = obs.extra.get("members") if isinstance(obs.extra, dict) else None
+        if members is not None:
+            if self.peers.members != frozenset(members):
+                self.peers.set_members(members)
+            self.peers.wait_tick(obs.tick, members, self.settings.lockstep_peer_wait_s)
+        else:
+            self.peers.wait_tick(obs.tick, max(0, int(obs.swarm_size or 0) - 1), self.settings.lockstep_peer_wait_s)
 
     def run(self) -> None:
         timeout = 0.2 if self.driver.lockstep else self.settings.stale_sensor_s

@@ -41,7 +41,7 @@ class AgentSettings(BaseModel):
     #: a control period longer than this many periods counts as an overrun (and is an event)
     overrun_factor: float = Field(default=3.0, gt=1)
     #: lockstep only: how long to wait (s) for the peers' states of a tick before going on without them
-    lockstep_peer_wait_s: float = Field(default=5.0, gt=0)
+    lockstep_peer_wait_s: float = Field(default=30.0, gt=0)
     #: start moving without waiting for a "start" control message (the sim launcher's default);
     #: robot laptops should set false and be started by the supervisor
     autostart: bool = True

@@ -3,33 +3,102 @@
 Membership comes from liveliness tokens (a robot's token disappears when its process or link
 dies); freshness from the local receive time of its last state (peer_timeout_s). In lockstep the
 agent also waits here, each tick, for the states its peers publish for that same tick.
+
+Nothing a sender puts in a message can wedge the table:
+* sequence numbers: a state is taken when its `seq` is above the last one by at most
+  MAX_SEQ_JUMP, or below it (a restarted agent counts from 0 again), or when the last state is
+  older than the timeout; a duplicate, and an absurd jump forward (say seq = 2**62), are refused
+  and counted, so one forged message cannot make a robot's real states look old;
+* bounds: at most MAX_PEERS robots are held (the stalest is evicted for a newcomer), and the
+  sets of withdrawn and expired tokens are bounded alike; every refusal is counted by cause;
+* members: when the run's members are known (lockstep: the trial's roster from the sim server),
+  states and tokens of robots outside it change nothing: they are counted and dropped, and the
+  barrier waits for exactly the members the world holds this tick.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
+
+from swarmd.control.brain import within_range
+
+#: a state more than this far ahead of the last accepted `seq` is refused (at 10 Hz: 16 minutes)
+MAX_SEQ_JUMP = 10_000
+#: the most robots a peer table holds (and the most withdrawn or expired ids it remembers)
+MAX_PEERS = 4096
 
 
 @dataclass
 class Peer:
     robot: str
-    state: dict  # the validated state message (swarmd.messages._state)
+    state: dict  # the validated state message (swarmd.messages field checkers)
     received: float  # time.monotonic() at receipt
 
 
+class _BoundedSet:
+    """A set that forgets its oldest entries beyond `limit`."""
+
+    def __init__(self, limit: int):
+        self.limit = limit
+        self._d: OrderedDict[str, None] = OrderedDict()
+
+    def add(self, x: str) -> None:
+        self._d.pop(x, None)
+        self._d[x] = None
+        while len(self._d) > self.limit:
+            self._d.popitem(last=False)
+
+    def discard(self, x: str) -> None:
+        self._d.pop(x, None)
+
+    def __contains__(self, x) -> bool:
+        return x in self._d
+
+    def __iter__(self):
+        return iter(list(self._d))
+
+    def __len__(self) -> int:
+        return len(self._d)
+
+
 class PeerTable:
-    def __init__(self, self_id: str, timeout_s: float):
+    def __init__(self, self_id: str, timeout_s: float, drops=None, max_peers: int = MAX_PEERS):
         self.self_id = self_id
         self.timeout_s = timeout_s
+        self.drops = drops  # a swarmd.messages.DropCounter, or None
+        self.max_peers = int(max_peers)
         self._peers: dict[str, Peer] = {}
-        self._alive: set[str] = set()  # robots holding a liveliness token
-        self._gone: set[str] = set()  # robots whose token was withdrawn (until they publish again)
-        self._expired: set[str] = set()  # dropped by timeout while their token seemed present
+        self._alive = _BoundedSet(self.max_peers)  # robots holding a liveliness token
+        self._gone = _BoundedSet(self.max_peers)  # robots whose token was withdrawn (until they publish again)
+        self._expired = _BoundedSet(self.max_peers)  # dropped by timeout while their token seemed present
+        self._members: frozenset[str] | None = None  # the run's robots, when known
         self._cond = threading.Condition()
+
+    def _drop(self, cause: str) -> None:
+        if self.drops is not None:
+            self.drops.add(cause)
+
+    # ---- the run
+    def set_members(self, robots) -> None:
+        """The robots of this run (None: anyone); states and tokens of others are then ignored."""
+        with self._cond:
+            self._members = None if robots is None else frozenset(str(r) for r in robots)
+            if self._members is not None:
+                for r in [r for r in self._peers if r not in self._members]:
+                    del self._peers[r]
+            self._cond.notify_all()
+
+    @property
+    def members(self) -> frozenset[str] | None:
+        return self._members
+
+    def _is_member(self, robot: str) -> bool:
+        return self._members is None or robot in self._members
 
     # ---- writers (Zenoh callback threads)
     def update(self, state: dict, now: float | None = None) -> bool:
@@ -37,11 +106,27 @@ class PeerTable:
         robot = state["robot"]
         if robot == self.self_id:
             return False
+        if not self._is_member(robot):
+            self._drop("state:not_member")
+            return False
+        now = time.monotonic() if now is None else now
         with self._cond:
             old = self._peers.get(robot)
-            if old is not None and state["seq"] <= old.state["seq"]:
-                return False  # a duplicate or reordered copy (a restarted agent first loses its token)
-            self._peers[robot] = Peer(robot, state, time.monotonic() if now is None else now)
+            if old is not None:
+                seq, last = state["seq"], old.state["seq"]
+                fresh = now - old.received <= self.timeout_s
+                if seq == last and fresh:
+                    self._drop("state:duplicate")
+                    return False
+                if seq > last + MAX_SEQ_JUMP and fresh:
+                    self._drop("state:seq_jump")  # a forged or corrupt sequence number
+                    return False
+                # seq < last: a restarted agent counts again from the start; accepted
+            elif len(self._peers) >= self.max_peers:
+                stalest = min(self._peers.values(), key=lambda p: p.received)
+                del self._peers[stalest.robot]
+                self._drop("state:table_full_evicted")
+            self._peers[robot] = Peer(robot, state, now)
             self._gone.discard(robot)
             self._cond.notify_all()
             return old is None
@@ -49,6 +134,9 @@ class PeerTable:
     def token(self, robot: str, alive: bool) -> bool:
         """Liveliness change; returns True when it changed membership."""
         if robot == self.self_id:
+            return False
+        if not self._is_member(robot):
+            self._drop("token:not_member")
             return False
         with self._cond:
             if alive:
@@ -103,15 +191,27 @@ class PeerTable:
                 if tick is None or self._peers[r].state["tick"] == tick
             ]
 
-    def wait_tick(self, tick: int, n_peers: int, timeout_s: float) -> int:
-        """Lockstep barrier: block until `n_peers` peers have published tick `tick`, or every
-        robot whose token was withdrawn is discounted, or the timeout passes. Returns how many have."""
-        deadline = time.monotonic() + timeout_s
+    def wait_tick(self, tick: int, expected, timeout_s: float) -> int:
+        """Lockstep barrier: block until every robot in `expected` (the run's members the world
+        holds this tick, without this robot) has published tick `tick`, or its token was
+        withdrawn (it died: it will not publish), or the timeout passes. Returns how many have.
 
-        def count() -> tuple[int, bool]:
-            have = {r for r, p in self._peers.items() if p.state["tick"] == tick}
-            done = len(have) + len(self._gone - have) >= n_peers
-            return len(have), done
+        `expected` may also be a number (the peers to wait for, when the members are unknown):
+        then any robots count, and those whose token was withdrawn are not discounted."""
+        deadline = time.monotonic() + timeout_s
+        if isinstance(expected, int):
+            want_n = expected
+
+            def count() -> tuple[int, bool]:
+                have = sum(1 for p in self._peers.values() if p.state["tick"] == tick)
+                return have, have >= want_n
+        else:
+            want = {r for r in expected if r != self.self_id}
+
+            def count() -> tuple[int, bool]:
+                have = {r for r in want if r in self._peers and self._peers[r].state["tick"] == tick}
+                missing = want - have
+                return len(have), all(r in self._gone for r in missing)
 
         with self._cond:
             while True:
@@ -122,12 +222,12 @@ class PeerTable:
                 self._cond.wait(left)
 
     def neighbours(self, position, delta_d_m: float, tick: int | None = None) -> tuple[list[str], np.ndarray]:
-        """Peers within Delta_d of `position` (ids and (K, 2) positions, sorted by id)."""
-        ids, pts = [], []
+        """Peers within Delta_d of `position` (ids and (K, 2) positions, sorted by id): the same
+        test the brain applies (swarmd.control.brain.within_range)."""
         p0 = np.asarray(position, dtype=float)[:2]
-        for st in self.states(tick):
-            xy = np.asarray(st["pose"][:2])
-            if float(np.hypot(*(xy - p0))) <= delta_d_m:
-                ids.append(st["robot"])
-                pts.append(xy)
-        return ids, (np.array(pts) if pts else np.zeros((0, 2)))
+        states = self.states(tick)
+        if not states:
+            return [], np.zeros((0, 2))
+        pts = np.array([st["pose"][:2] for st in states], dtype=float)
+        keep = within_range(p0 - pts, np.float64(delta_d_m))
+        return [st["robot"] for st, k in zip(states, keep) if k], pts[keep]
