@@ -5,7 +5,7 @@ from __future__ import annotations
 import zenoh
 
 from swarmd.errors import ConfigError
-from swarmd.zenoh_config import ZenohSettings, to_zenoh_config
+from swarmd.zenoh_config import ZenohSettings, open_message, to_zenoh_config
 
 MSGPACK = zenoh.Encoding("application/msgpack")
 
@@ -17,7 +17,7 @@ def open_session(settings: ZenohSettings) -> "zenoh.Session":
         return zenoh.open(cfg)
     except Exception as exc:  # ZError: unreachable router, refused credentials, bad TLS files
         where = ",".join(settings.connect or settings.listen) or settings.mode
-        raise ConfigError("zenoh", where, f"cannot open a Zenoh session: {exc}") from None
+        raise ConfigError("zenoh", where, f"cannot open a Zenoh session: {open_message(exc)}") from None
 
 
 def publisher(session, key: str, *, express: bool = True, drop: bool = False, high: bool = False):

@@ -23,25 +23,46 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from swarmd.control.params import ControlParams
 from swarmd.driver import validate_driver_table
 from swarmd.errors import ConfigError, config_error
+from swarmd.files import read_text
 from swarmd.keys import check_id
 from swarmd.law import SpacingLaw, resolve_law
 from swarmd.zenoh_config import ZenohSettings
 
+#: a robot config is about 3 KiB (deploy/robot.example.toml); 1 MiB leaves room for any comment
+CONFIG_FILE_LIMIT = 1024 * 1024
+
 
 class AgentSettings(BaseModel):
-    """The `[agent]` table: loop timing and safety limits."""
+    """The `[agent]` table: loop timing and safety limits.
 
-    model_config = ConfigDict(extra="forbid")
+    Every timeout and rate has an upper bound, so that `swarmd --check` refuses a value the loop
+    cannot honour (a timeout above threading.TIMEOUT_MAX, about 9.2e9 s, raises in the thread that
+    waits on it) or one that would switch a safety rule off in practice. Each bound says why.
+    """
 
-    rate_hz: float = Field(default=10.0, gt=0, le=100)  # control loop rate on hardware
-    #: a peer whose last state is older than this (s, local receive time) is dropped from the table
-    peer_timeout_s: float = Field(default=1.5, gt=0)
-    #: no observation for this long (s) is a stale-sensor fault: wheels stop
-    stale_sensor_s: float = Field(default=0.5, gt=0)
-    #: a control period longer than this many periods counts as an overrun (and is an event)
-    overrun_factor: float = Field(default=3.0, gt=1)
-    #: lockstep only: how long to wait (s) for the peers' states of a tick before going on without them
-    lockstep_peer_wait_s: float = Field(default=5.0, gt=0)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    #: control loop rate on hardware (Hz). At least 0.5 Hz: the loop is the only thing that steers,
+    #: and a robot at 0.5 m/s (a Create 2's top speed) would drive 1 m between two decisions.
+    #: At most 100 Hz: a Roomba streams its sensors at 66 Hz and the URG-04LX scans at 10 Hz.
+    rate_hz: float = Field(default=10.0, ge=0.5, le=100)
+    #: a peer whose last state is older than this (s, local receive time) is dropped from the table.
+    #: At most 60 s: an older position is no neighbour any more (a robot moves up to 30 m in a
+    #: minute), and the liveliness lease (zenoh.lease_ms <= 60 s) has removed a lost robot by then.
+    peer_timeout_s: float = Field(default=1.5, ge=0.01, le=60)
+    #: no observation for this long (s) is a stale-sensor fault: wheels stop. The watchdog thread
+    #: checks every stale_sensor_s / 4, so a stall is caught within 1.25 x stale_sensor_s.
+    #: At most 2 s: caught within 2.5 s, before systemd's WatchdogSec=3s (deploy/systemd/swarmd.service)
+    #: kills the agent with the wheels still turning, and at most 1 m driven blind at 0.5 m/s.
+    #: At least 0.05 s: below that the watchdog thread polls faster than every 12.5 ms, a busy loop.
+    stale_sensor_s: float = Field(default=0.5, ge=0.05, le=2.0)
+    #: a control period longer than this many periods counts as an overrun (and is an event).
+    #: At most 100: a loop 100 periods late is a stall, which the watchdog above already handles.
+    overrun_factor: float = Field(default=3.0, gt=1, le=100)
+    #: lockstep only: how long to wait (s) for the peers' states of a tick before going on without
+    #: them. At most 30 s: the sim server goes on without a robot's command after 10 s
+    #: (sim.server cmd_timeout_s), so a longer wait only stalls every tick of the whole swarm.
+    lockstep_peer_wait_s: float = Field(default=5.0, ge=0.01, le=30)
     #: start moving without waiting for a "start" control message (the sim launcher's default);
     #: robot laptops should set false and be started by the supervisor
     autostart: bool = True
@@ -75,10 +96,7 @@ class AgentConfig(BaseModel):
 
     # Derived, validated objects
     def spacing_law(self) -> SpacingLaw:
-        try:
-            return resolve_law(self.law.name)
-        except ConfigError as exc:
-            raise ConfigError("law.name", self.law.name, exc.reason) from None
+        return resolve_law(self.law.name, field="law.name")
 
     def control_params(self) -> ControlParams:
         params = ControlParams.from_dict(self.control, origin="control")
@@ -104,11 +122,7 @@ def load_config_dict(data: Any, origin: str = "config") -> AgentConfig:
 
 def load_config(path: str | Path) -> AgentConfig:
     """Read and validate an agent TOML file."""
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ConfigError("--config", str(path), f"cannot read ({exc.strerror})") from None
+    text = read_text(path, "--config", CONFIG_FILE_LIMIT)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -16,13 +16,12 @@ from __future__ import annotations
 import signal
 import sys
 import threading
-from pathlib import Path
 
 from pydantic import ValidationError
 
 from swarmd import sdnotify
 from swarmd.errors import ConfigError, SwarmdError
-from swarmd.zenoh_config import ZenohSettings, parser_message, to_zenoh_config
+from swarmd.zenoh_config import ZenohSettings, load_config_file, open_message, to_zenoh_config
 
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
 
@@ -32,17 +31,13 @@ class RouterError(SwarmdError):
 
 
 def _file_link_timings(path: str) -> tuple[dict, object]:
-    """Lease and keep-alive the config file asks for, so that ZenohSettings' defaults do not override them."""
+    """Lease and keep-alive the config file asks for, so that ZenohSettings' defaults do not override them.
+
+    The file is read with a size limit and checked (swarmd.zenoh_config.load_config_file); its
+    errors never quote it."""
     import json
 
-    import zenoh
-
-    if not Path(path).is_file():
-        raise ConfigError("--config", path, "no such file")
-    try:
-        cfg = zenoh.Config.from_file(path)
-    except Exception as exc:
-        raise ConfigError("--config", path, f"not a valid Zenoh config: {parser_message(exc)}") from None
+    cfg = load_config_file(path, "--config")
     timings = {}
     for key, field in (("transport/link/tx/lease", "lease_ms"), ("transport/link/tx/keep_alive", "keep_alive")):
         try:
@@ -98,7 +93,7 @@ def run_router(settings: ZenohSettings, endpoints: list[str], stop: threading.Ev
     try:
         session = zenoh.open(cfg)
     except Exception as exc:
-        raise RouterError(f"cannot start the router on {', '.join(endpoints)}: {exc}") from None
+        raise RouterError(f"cannot start the router on {', '.join(endpoints)}: {open_message(exc)}") from None
     try:
         zid = str(session.info.zid())
         print(f"swarm router: zid {zid}", file=out)
