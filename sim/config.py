@@ -19,17 +19,22 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from drivers.sim_protocol import MAX_BEAMS
 from swarmd.errors import ConfigError, config_error
+from swarmd.files import MIB, read_text
 from swarmd.science.coverage import DEFAULT_K_M3PG, DEFAULT_S_TH
 from swarmd.science.dispersion import STABILITY_CLASSES, parse_stability
 
 #: URG-04LX angular resolution is 360/1024 degrees; its 683 beams span 682 such steps.
 URG_FOV_RAD = 682 * 2.0 * math.pi / 1024.0
 URG_BEAMS = 683
+#: a world file is under 2 KiB; obstacle polygons by the thousand still fit in 4 MiB
+WORLD_FILE_LIMIT = 4 * MIB
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    #: no NaN or inf anywhere in a world (TOML reads 1e999 as inf): every number is a finite one
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
 
 def _finite(name: str, v: float) -> float:
@@ -153,7 +158,9 @@ class GasConfig(_Model):
 
 class LaserConfig(_Model):
     enabled: bool = True
-    beams: int = Field(URG_BEAMS, ge=1)
+    #: at most the lockstep wire's limit (drivers.sim_protocol.MAX_BEAMS): a scan of more beams
+    #: would be refused by every sim driver, so every trial would fail
+    beams: int = Field(URG_BEAMS, ge=1, le=MAX_BEAMS)
     fov_rad: float = Field(URG_FOV_RAD, gt=0, le=2 * math.pi)
     range_min_m: float = Field(0.02, ge=0)
     range_max_m: float = Field(5.6, gt=0)
@@ -211,15 +218,10 @@ class WorldConfig(_Model):
         suffix = p.suffix.lower()
         if suffix not in (".toml", ".json"):
             raise ConfigError("world.path", str(path), "a world config is a .toml or .json file")
-        try:
-            text = p.read_text()
-        except FileNotFoundError:
-            raise ConfigError("world.path", str(path), "no such file") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ConfigError("world.path", str(path), f"cannot read: {exc}") from None
+        text = read_text(p, "world.path", WORLD_FILE_LIMIT)
         try:
             data = tomllib.loads(text) if suffix == ".toml" else json.loads(text)
-        except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
+        except (tomllib.TOMLDecodeError, ValueError) as exc:  # JSONDecodeError is a ValueError
             raise ConfigError("world.path", str(path), f"not valid {suffix[1:].upper()}: {exc}") from None
         if isinstance(data, dict):
             _resolve_beside(data, ("plume", "path"), p.parent)

@@ -8,14 +8,18 @@ sensor had settled. Drivers load the file via `[driver.gas] calibration = "path.
 from __future__ import annotations
 
 import json
+import math
 import time
 from pathlib import Path
 
 import numpy as np
 
 from swarmd.errors import ConfigError
+from swarmd.files import KIB, read_text
 
 SCHEMA = "swarmd.gas-calibration/1"
+#: a calibration is a few hundred bytes per channel
+CALIBRATION_FILE_LIMIT = 256 * KIB
 MAX_SPREAD = 0.05  # relative MAD above which the sensor is reported as not settled
 
 
@@ -58,23 +62,34 @@ def save(path: str | Path, doc: dict) -> None:
     Path(path).write_text(json.dumps(doc, indent=2) + "\n")
 
 
+def _positive_finite(v) -> bool:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        f = float(v)
+    except OverflowError:  # an integer too large for a float
+        return False
+    return math.isfinite(f) and f > 0
+
+
 def load(path: str | Path, field: str = "driver.gas.calibration") -> dict[str, float]:
     """channel name -> R0 (ohm)."""
+    text = read_text(path, field, CALIBRATION_FILE_LIMIT)
     try:
-        doc = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ConfigError(field, str(path), "no such file") from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ConfigError(field, str(path), f"cannot read calibration ({exc})") from None
+        doc = json.loads(text)
+    except ValueError as exc:  # JSONDecodeError, or an integer of too many digits
+        raise ConfigError(field, str(path), f"not valid JSON ({exc})") from None
     if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
         raise ConfigError(field, str(path), f"not a {SCHEMA} document")
+    channels = doc.get("channels", [])
+    if not isinstance(channels, list):
+        raise ConfigError(f"{field}.channels", channels, "must be a list")
     out = {}
-    for i, ch in enumerate(doc.get("channels", [])):
-        try:
-            name, r0 = str(ch["name"]), float(ch["r0_ohm"])
-        except (KeyError, TypeError, ValueError):
-            raise ConfigError(f"{field}.channels[{i}]", ch, "needs name and r0_ohm") from None
-        if not r0 > 0:
-            raise ConfigError(f"{field}.channels[{i}].r0_ohm", r0, "must be > 0")
-        out[name] = r0
+    for i, ch in enumerate(channels):
+        if not isinstance(ch, dict) or not isinstance(ch.get("name"), str) or "r0_ohm" not in ch:
+            raise ConfigError(f"{field}.channels[{i}]", ch, "needs name and r0_ohm")
+        r0 = ch["r0_ohm"]
+        if not _positive_finite(r0):
+            raise ConfigError(f"{field}.channels[{i}].r0_ohm", r0, "must be a finite number > 0 (ohm)")
+        out[ch["name"]] = float(r0)
     return out

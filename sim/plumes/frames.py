@@ -23,6 +23,10 @@ import numpy as np
 
 from sim.plumes.base import Plume
 from swarmd.errors import ConfigError
+from swarmd.files import MIB, check_file
+
+#: a frames file of a long CFD run: 512 MiB compressed
+FRAMES_FILE_LIMIT = 512 * MIB
 
 _KNOWN = {"t", "x", "y", "concentration", "wind_u", "wind_v", "source_xy"}
 
@@ -47,6 +51,7 @@ def write_frames(path: str | Path, t, x, y, concentration, wind_u=None, wind_v=N
 def load_frames(path: str | Path) -> dict:
     """Read and validate a frames file; a bad entry raises ConfigError naming it."""
     p = Path(path)
+    check_file(p, "plume.path", FRAMES_FILE_LIMIT)  # a FIFO or a device would hang np.load
     try:
         with np.load(p, allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}

@@ -7,7 +7,9 @@
 Every certificate's Common Name is its name, which is what a mutual-TLS access-control rule matches
 (`cert_common_names` in deploy/zenoh/router-mtls.json5). Issued certificates carry both the server
 and the client extended key usage, so the same one serves a router, a client or a TLS peer. Keys
-are EC P-256 (PKCS#8 PEM), written with mode 0600 and never printed.
+are EC P-256 (PKCS#8 PEM), written with mode 0600 and never printed. Every output is made in a
+private work directory and then put in place as a file this command creates (never through a
+symlink, never into an existing file; with --force the old name is replaced, not written into).
 
 The work is done by the `openssl` command-line tool (present on every Debian/Ubuntu robot laptop),
 so the project needs no extra Python dependency; the equivalent openssl steps are in docs/deploy.md.
@@ -110,14 +112,56 @@ def _extensions_file(workdir: Path, dns: list[str], ips: list[str]) -> Path:
 
 
 def _new_key(path: Path) -> None:
+    """A new P-256 key at `path`, inside the private work directory (never the destination)."""
     _run(["genpkey", "-algorithm", "EC", "-pkeyopt", "ec_paramgen_curve:P-256", "-out", str(path)])
     path.chmod(0o600)
 
 
 def _refuse_overwrite(paths: list[Path], force: bool) -> None:
-    existing = [str(p) for p in paths if p.exists()]
+    """Refuse existing outputs without --force; a symlink (even a dangling one) counts as existing,
+    and with --force it is replaced itself, never written through."""
+    existing = [str(p) for p in paths if os.path.lexists(p)]
     if existing and not force:
         raise ConfigError("--dir", str(paths[0].parent), f"would overwrite {', '.join(existing)} (use --force)")
+    for p in paths:
+        if os.path.isdir(p) and not os.path.islink(p):
+            raise ConfigError("--dir", str(p.parent), f"{p} is a directory")
+
+
+def _install(made: Path, dest: Path, mode: int, force: bool) -> None:
+    """Put a file made in the private work directory at `dest` with exactly `mode`.
+
+    Its bytes go into a new file that this call creates (O_CREAT | O_EXCL | O_NOFOLLOW, so never
+    an existing file and never through a symlink), then that file takes the name `dest`: with
+    os.link, which fails if anything (a file, a symlink, a dangling symlink) has the name, or
+    with --force os.replace, which replaces the name itself, never a symlink's target."""
+    data = made.read_bytes()
+    tmp = dest.parent / f".{dest.name}.{secrets.token_hex(8)}.tmp"
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, mode)
+    except OSError as exc:
+        raise ConfigError("--dir", str(dest.parent), f"cannot create a file there ({exc.strerror})") from None
+    try:
+        try:
+            os.fchmod(fd, mode)
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        if force:
+            os.replace(tmp, dest)
+        else:
+            try:
+                os.link(tmp, dest, follow_symlinks=False)
+            except FileExistsError:
+                raise ConfigError("--dir", str(dest.parent), f"would overwrite {dest} (use --force)") from None
+    except OSError as exc:
+        raise ConfigError("--dir", str(dest.parent), f"cannot write {dest.name} ({exc.strerror})") from None
+    finally:
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
 
 
 def make_ca(directory: Path, common_name: str = "swarmd CA", days: int = 3650, force: bool = False) -> tuple[Path, Path]:
@@ -131,10 +175,12 @@ def make_ca(directory: Path, common_name: str = "swarmd CA", days: int = 3650, f
     directory.mkdir(parents=True, exist_ok=True)
     with _private_umask(), tempfile.TemporaryDirectory() as tmp:
         cnf = _extensions_file(Path(tmp), [], [])
-        _new_key(key)
-        _run(["req", "-x509", "-new", "-sha256", "-key", str(key), "-subj", f"/CN={common_name}",
-              "-config", str(cnf), "-extensions", "ca_ext", "-days", str(days), "-out", str(cert)])
-    cert.chmod(0o644)
+        new_key, new_cert = Path(tmp) / CA_KEY, Path(tmp) / CA_CERT
+        _new_key(new_key)
+        _run(["req", "-x509", "-new", "-sha256", "-key", str(new_key), "-subj", f"/CN={common_name}",
+              "-config", str(cnf), "-extensions", "ca_ext", "-days", str(days), "-out", str(new_cert)])
+        _install(new_key, key, 0o600, force)
+        _install(new_cert, cert, 0o644, force)
     return cert, key
 
 
@@ -161,12 +207,15 @@ def issue(directory: Path, name: str, dns: list[str] = (), ips: list[str] = (), 
     with _private_umask(), tempfile.TemporaryDirectory() as tmp:
         cnf = _extensions_file(Path(tmp), dns_names, ip_list)
         csr = Path(tmp) / "req.csr"
-        _new_key(key)
-        _run(["req", "-new", "-sha256", "-key", str(key), "-subj", f"/CN={name}", "-config", str(cnf), "-out", str(csr)])
+        new_key, new_cert = Path(tmp) / "leaf.key", Path(tmp) / "leaf.pem"
+        _new_key(new_key)
+        _run(["req", "-new", "-sha256", "-key", str(new_key), "-subj", f"/CN={name}", "-config", str(cnf),
+              "-out", str(csr)])
         _run(["x509", "-req", "-sha256", "-in", str(csr), "-CA", str(ca_cert), "-CAkey", str(ca_key),
               "-set_serial", "0x" + secrets.token_hex(16), "-days", str(days),
-              "-extfile", str(cnf), "-extensions", "leaf_ext", "-out", str(cert)])
-    cert.chmod(0o644)
+              "-extfile", str(cnf), "-extensions", "leaf_ext", "-out", str(new_cert)])
+        _install(new_key, key, 0o600, force)
+        _install(new_cert, cert, 0o644, force)
     return cert, key
 
 

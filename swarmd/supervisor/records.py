@@ -158,33 +158,163 @@ def _num(v):
     return None if v is None else float(v)
 
 
+#: the columns each table must have for this swarmd to read and write it (from _SCHEMA)
+def _schema_columns() -> dict[str, set[str]]:
+    import re
+
+    out: dict[str, set[str]] = {}
+    for table, body in re.findall(r"CREATE TABLE IF NOT EXISTS (\w+) \((.*?)\)(?: WITHOUT ROWID)?;", _SCHEMA, re.S):
+        cols = set()
+        for part in re.split(r",\s*(?![^()]*\))", body):
+            word = part.strip().split(" ", 1)[0]
+            if word and word.upper() not in ("PRIMARY", "UNIQUE", "CHECK", "FOREIGN"):
+                cols.add(word)
+        out[table] = cols
+    return out
+
+
+_COLUMNS = _schema_columns()
+
+
+def _damaged(path, exc: sqlite3.Error) -> ConfigError:
+    """A database error in use as one line: the file is damaged or not ours; nothing is changed."""
+    text = str(exc) or type(exc).__name__
+    if "malformed" in text or "not a database" in text or isinstance(exc, sqlite3.DatabaseError) and \
+            not isinstance(exc, sqlite3.OperationalError):
+        return ConfigError("--db", str(path), f"the database is damaged ({text}); nothing was changed. Keep the "
+                           "file, and try `sqlite3 FILE .recover > dump.sql` on a copy")
+    return ConfigError("--db", str(path), f"database error ({text})")
+
+
+class _Cursor:
+    """A cursor whose reads turn SQLite errors into the store's one-line ConfigError."""
+
+    def __init__(self, cursor: sqlite3.Cursor, path):
+        self._c, self._path = cursor, path
+
+    @property
+    def lastrowid(self):
+        return self._c.lastrowid
+
+    def fetchone(self):
+        try:
+            return self._c.fetchone()
+        except sqlite3.Error as exc:
+            raise _damaged(self._path, exc) from None
+
+    def fetchall(self):
+        try:
+            return self._c.fetchall()
+        except sqlite3.Error as exc:
+            raise _damaged(self._path, exc) from None
+
+    def __iter__(self):
+        while True:
+            try:
+                row = self._c.fetchone()
+            except sqlite3.Error as exc:
+                raise _damaged(self._path, exc) from None
+            if row is None:
+                return
+            yield row
+
+
+class _Db:
+    """The store's connection: every statement's SQLite error (a damaged page, a file that is not
+    a database, a missing column) becomes one ConfigError naming --db; nothing is repaired."""
+
+    def __init__(self, con: sqlite3.Connection, path):
+        self.con, self.path = con, path
+
+    def execute(self, sql: str, params=()) -> _Cursor:
+        try:
+            return _Cursor(self.con.execute(sql, params), self.path)
+        except sqlite3.Error as exc:
+            raise _damaged(self.path, exc) from None
+
+    def executemany(self, sql: str, rows) -> _Cursor:
+        try:
+            return _Cursor(self.con.executemany(sql, rows), self.path)
+        except sqlite3.Error as exc:
+            raise _damaged(self.path, exc) from None
+
+    def executescript(self, script: str) -> None:
+        try:
+            self.con.executescript(script)
+        except sqlite3.Error as exc:
+            raise _damaged(self.path, exc) from None
+
+    @property
+    def in_transaction(self) -> bool:
+        return self.con.in_transaction
+
+    def close(self) -> None:
+        self.con.close()
+
+
 class CampaignStore:
-    """One SQLite file holding any number of campaigns."""
+    """One SQLite file holding any number of campaigns.
+
+    Opening checks, before changing anything, that the file is an SQLite database and either
+    empty (the schema is then created) or a swarmd results database of this schema version with
+    every table and column; a database of another application is refused, never written to.
+    `check_integrity()` (run by `swarm trials run` and `resume` before a campaign) reads every page.
+    """
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
         if self.path.is_dir():
             raise ConfigError("--db", str(path), "is a directory, not an SQLite file")
+        if self.path.exists() and not self.path.is_file():
+            raise ConfigError("--db", str(path), "is not a regular file")
         try:
-            self.db = sqlite3.connect(str(self.path), timeout=30.0, isolation_level=None)
+            con = sqlite3.connect(str(self.path), timeout=30.0, isolation_level=None)
         except sqlite3.Error as exc:
             raise ConfigError("--db", str(path), f"cannot open ({exc})") from None
-        self.db.row_factory = sqlite3.Row
+        con.row_factory = sqlite3.Row
+        self.db = _Db(con, self.path)
         try:
-            self.db.execute("PRAGMA journal_mode=WAL")
-            self.db.execute("PRAGMA synchronous=FULL")
-            self.db.execute("PRAGMA foreign_keys=ON")
+            self._open()
+        except ConfigError:
+            con.close()
+            raise
+
+    def _open(self) -> None:
+        try:
+            tables = {r[0] for r in self.db.con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        except sqlite3.Error as exc:
+            raise ConfigError("--db", str(self.path), f"not an SQLite database ({exc}); nothing was changed") from None
+        if tables and "meta" not in tables:
+            shown = ", ".join(sorted(tables)[:6]) + (", ..." if len(tables) > 6 else "")
+            raise ConfigError("--db", str(self.path), f"is an SQLite database of another application (tables: "
+                              f"{shown}), not swarmd results; nothing was changed")
+        if tables:
+            row = self.db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+            version = row[0] if row else None
+            if version != str(DB_SCHEMA_VERSION):
+                raise ConfigError("--db", str(self.path), f"schema version {version}, this swarmd reads "
+                                  f"{DB_SCHEMA_VERSION}; nothing was changed")
+            for table, want in _COLUMNS.items():
+                have = {r[1] for r in self.db.execute(f"PRAGMA table_info({table})").fetchall()}
+                missing = sorted(want - have)
+                if missing:
+                    raise ConfigError("--db", str(self.path), f"table {table} lacks column {missing[0]} (not the "
+                                      "swarmd results schema); nothing was changed")
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.execute("PRAGMA synchronous=FULL")
+        self.db.execute("PRAGMA foreign_keys=ON")
+        if not tables:
             self.db.executescript(_SCHEMA)
-            self.db.execute(
-                "INSERT OR IGNORE INTO meta (key, value) VALUES ('schema_version', ?)", (str(DB_SCHEMA_VERSION),)
-            )
-        except sqlite3.DatabaseError as exc:
-            self.db.close()
-            raise ConfigError("--db", str(path), f"not a swarmd results database ({exc})") from None
-        version = self.db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()[0]
-        if version != str(DB_SCHEMA_VERSION):
-            self.db.close()
-            raise ConfigError("--db", str(path), f"schema version {version}, this swarmd reads {DB_SCHEMA_VERSION}")
+            self.db.execute("INSERT OR IGNORE INTO meta (key, value) VALUES ('schema_version', ?)",
+                            (str(DB_SCHEMA_VERSION),))
+
+    def check_integrity(self) -> None:
+        """Read every page (PRAGMA quick_check); a damaged database is one ConfigError, unchanged."""
+        rows = self.db.execute("PRAGMA quick_check(3)").fetchall()
+        problems = [r[0] for r in rows if r[0] != "ok"]
+        if problems:
+            raise ConfigError("--db", str(self.path), f"the database is damaged ({problems[0]}); nothing was "
+                              "changed. Keep the file, and try `sqlite3 FILE .recover > dump.sql` on a copy")
 
     def close(self) -> None:
         self.db.close()
@@ -205,7 +335,13 @@ class CampaignStore:
                 return store.db
 
             def __exit__(self_inner, et, ev, tb):
-                store.db.execute("ROLLBACK" if et else "COMMIT")
+                if et is None:
+                    store.db.execute("COMMIT")
+                elif store.db.in_transaction:
+                    try:
+                        store.db.con.execute("ROLLBACK")
+                    except sqlite3.Error:
+                        pass  # the original error says what went wrong
                 return False
 
         return _T()

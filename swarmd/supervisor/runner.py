@@ -25,12 +25,24 @@ def _launcher():
 
 
 def check_worlds(spec: CampaignSpec) -> None:
-    """Validate every configuration's world against the simulator's WorldConfig before planning,
-    and check the launcher can honour the spec's "established" thresholds."""
+    """Validate the spec as deep as a run needs, before planning (`swarm trials check` and `run`):
+
+    * every configuration's world against the simulator's WorldConfig (finite numbers, the
+      wire's beam limit drivers.sim_protocol.MAX_BEAMS, ...);
+    * every map the worlds name loads (sim.mapfile: fields, image, size limits), and every plume
+      frames file loads (sim.plumes.frames);
+    * every configuration's control parameters as the agents get them at the trial's reset
+      (formation, D1, the world's robot limits and [swarm.control], checked against the law);
+    * the launcher can honour the spec's "established" thresholds.
+    """
+    from swarmd.control.params import ControlParams
+    from swarmd.law import resolve_law
     from swarmd.supervisor.plan import configurations, world_overrides
 
     from sim import launcher
     from sim.config import WorldConfig
+    from sim.mapfile import load_map
+    from sim.plumes.frames import load_frames
 
     est = spec.trial.established.model_dump()
     fixed = {"gap_max_rel_error": launcher.LINE_GAP, "spread_max_d1": launcher.LINE_SPREAD,
@@ -40,11 +52,44 @@ def check_worlds(spec: CampaignSpec) -> None:
             if abs(value - fixed[name]) > 1e-12:
                 raise ConfigError(f"trial.established.{name}", value,
                                   f"the simulator's launcher fixes this at {fixed[name]:g}")
+    law = resolve_law(spec.swarm.law, field="swarm.law")
+    maps_done: set = set()
+    frames_done: set = set()
     for config in configurations(spec):
+        where = f"world ({config.key})"
         try:
-            WorldConfig.model_validate(world_overrides(spec, config))
+            world = WorldConfig.model_validate(world_overrides(spec, config))
         except ConfigError as exc:
-            raise ConfigError(f"world ({config.key}): {exc.field}", exc.value, exc.reason) from None
+            raise ConfigError(f"{where}: {exc.field}", exc.value, exc.reason) from None
+        arena = world.arena
+        if arena.map and (arena.map, arena.unknown_is_occupied) not in maps_done:
+            try:
+                load_map(arena.map, unknown_is_occupied=arena.unknown_is_occupied)
+            except ConfigError as exc:
+                raise _file_error("arena.map", arena.map, exc) from None
+            maps_done.add((arena.map, arena.unknown_is_occupied))
+        if world.plume.model == "file" and world.plume.path not in frames_done:
+            try:
+                load_frames(world.plume.path)
+            except ConfigError as exc:
+                raise _file_error("plume.path", world.plume.path, exc) from None
+            frames_done.add(world.plume.path)
+        # what the launcher sends the agents at the trial's reset (sim.launcher.SimSwarm.run_trial)
+        rc = world.robot
+        params = {"formation": config.formation, "d1_m": config.controller_d1, "robot_radius_m": rc.radius_m,
+                  "v_max_mps": rc.v_max_mps, "omega_max_rps": rc.omega_max_rps, **spec.swarm.control}
+        try:
+            ControlParams.from_dict(params, origin="swarm.control").check_law(law)
+        except ConfigError as exc:
+            field = exc.field if exc.field.startswith("swarm.") else f"swarm.control.{exc.field}"
+            raise ConfigError(f"{field} ({config.key})", exc.value, exc.reason) from None
+
+
+def _file_error(field: str, path: str, exc: ConfigError) -> ConfigError:
+    """One line naming the spec entry and the file, with the file's own bad field and value."""
+    if exc.field == field or exc.value == path:
+        return ConfigError(field, path, exc.reason)
+    return ConfigError(field, path, f"{exc.field}={exc.value!r}: {exc.reason}")
 
 
 def _setup_fields() -> set[str]:

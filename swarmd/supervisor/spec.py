@@ -20,11 +20,18 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from swarmd.control.params import ControlParams
 from swarmd.errors import ConfigError, config_error
+from swarmd.files import MIB, read_text
 from swarmd.keys import check_id
 from swarmd.zenoh_config import ZenohSettings
 
 SPEC_SCHEMA = "swarmd.campaign/1"
+#: a campaign spec is 1-3 KiB (experiments/*.toml); 1 MiB leaves room for any obstacle list
+SPEC_FILE_LIMIT = 1 * MIB
+#: simulated seconds one trial may last at most (a day: 864 000 ticks at dt = 0.1 s). The paper's
+#: trials last minutes; a larger value would let one trial hold a campaign for days.
+MAX_TRIAL_S = 86400.0
 SUCCESS_RULES = ("any-robot-detects-within-limit",)
 
 
@@ -148,8 +155,37 @@ class SwarmSpec(_Model):
     def _law(cls, v: str) -> str:
         from swarmd.law import resolve_law
 
-        resolve_law(v)  # raises ConfigError naming the file problem
+        resolve_law(v, field="law")  # raises ConfigError naming the file problem
         return v
+
+    @model_validator(mode="after")
+    def _control(self):
+        """The control table as every agent validates it when it starts (with the law), and with
+        each fixed D1 of the sweep as the agents get it at each trial's reset."""
+        from swarmd.law import resolve_law
+
+        law = resolve_law(self.law, field="law")
+        control = dict(self.control)
+        params = _control_params(control, "control")
+        _check_law(params, law, "control")
+        for i, d1 in enumerate(self.d1_m):
+            if d1 != "law":
+                try:
+                    ControlParams.from_dict({**control, "d1_m": d1}, origin="control")
+                except ConfigError as exc:
+                    raise ConfigError(f"d1_m[{i}]", d1, f"with the control table: {exc.field}: {exc.reason}") from None
+        return self
+
+
+def _control_params(control: dict, origin: str) -> ControlParams:
+    return ControlParams.from_dict(control, origin=origin)
+
+
+def _check_law(params: ControlParams, law, origin: str) -> None:
+    try:
+        params.check_law(law)
+    except ConfigError as exc:
+        raise ConfigError(f"{origin}.{exc.field}", exc.value, exc.reason) from None
 
 
 class EstablishedSpec(_Model):
@@ -162,14 +198,14 @@ class EstablishedSpec(_Model):
     #: hyperball: every robot's nearest neighbour within this fraction of D1
     nn_max_rel_error: float = Field(0.3, gt=0)
     #: the condition must hold this long (s); the formation time is the end of that stretch
-    hold_s: float = Field(2.0, ge=0)
+    hold_s: float = Field(2.0, ge=0, le=MAX_TRIAL_S)
 
 
 class TrialSpec(_Model):
     #: seconds after the formation is established within which a detection is a success
-    time_limit_s: float = Field(60.0, gt=0)
+    time_limit_s: float = Field(60.0, gt=0, le=MAX_TRIAL_S)
     #: a formation not established after this long: the trial fails (established = False)
-    max_formation_s: float = Field(600.0, gt=0)
+    max_formation_s: float = Field(600.0, gt=0, le=MAX_TRIAL_S)
     success: Literal[SUCCESS_RULES] = SUCCESS_RULES[0]  # type: ignore[valid-type]
     record_trajectory: bool = True
     #: keep every n-th tick of the trajectory (1 = all)
@@ -183,8 +219,9 @@ class HardwareSpec(_Model):
     swarm_id: str = "swarm"
     robot_ids: list[str] = Field(default_factory=list)
     zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
-    #: seconds to wait for every robot's liveliness token before a trial
-    join_timeout_s: float = Field(30.0, gt=0)
+    #: seconds to wait for every robot's liveliness token before a trial. At most an hour: robots
+    #: that have not joined by then are not coming, and the operator should look.
+    join_timeout_s: float = Field(30.0, gt=0, le=3600)
     #: true: the operator also confirms every result before it is stored
     confirm_results: bool = False
 
@@ -292,17 +329,9 @@ def spec_from_dict(data: Any) -> CampaignSpec:
 
 def load_spec(path: str | Path) -> CampaignSpec:
     """Read and validate a TOML campaign spec."""
-    p = Path(path)
+    text = read_text(path, "spec", SPEC_FILE_LIMIT)
     try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise ConfigError("spec", str(path), "no such file") from None
-    except OSError as exc:
-        raise ConfigError("spec", str(path), f"cannot read ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise ConfigError("spec", str(path), "not UTF-8 text") from None
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError("spec", str(path), f"not valid TOML ({exc})") from None
     return spec_from_dict(data)
