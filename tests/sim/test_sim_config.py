@@ -95,3 +95,32 @@ def test_from_file_finds_frames_next_to_it(tmp_path, monkeypatch):
     c = WorldConfig.from_file(d / "world.toml")
     assert c.plume.path == str(d / "fluent.npz")
     assert World(c, seed=0).plume.concentration(np.array([[10.0, 10.0]]))[0] == 1.0
+
+
+@pytest.mark.parametrize("make, reason", [
+    (lambda p: p.symlink_to("/dev/zero"), "is a character device, not a regular file"),
+    (lambda p: p.mkdir(), "is a directory, not a file"),
+    (lambda p: p.write_bytes(b'dt = 0.1\n# \xff\n'), "is not UTF-8 text (invalid byte at offset 11)"),
+    (lambda p: p.write_text("#" * (5 * 1024 * 1024)), "more than the 4.0 MiB allowed"),
+])
+def test_world_file_that_cannot_be_a_world(tmp_path, make, reason):
+    p = tmp_path / "world.toml"
+    make(p)
+    with pytest.raises(ConfigError) as info:
+        WorldConfig.from_file(p)
+    assert (info.value.field, info.value.value) == ("world.path", str(p))
+    assert reason in info.value.reason
+
+
+@pytest.mark.parametrize("text, field", [
+    ("[plume]\nrelease_gps = 1e999\n", "plume.release_gps"),  # TOML reads 1e999 as inf
+    ("[wind]\nspeed_mps = inf\n", "wind.speed_mps"),
+    ("[laser]\nbeams = 5000\n", "laser.beams"),  # above the lockstep wire's MAX_BEAMS
+    ("[arena]\nobstacles = [[[0, 0], [1, nan], [1, 1]]]\n", "arena.obstacles"),
+])
+def test_world_limits_and_non_finite_numbers(tmp_path, text, field):
+    p = tmp_path / "world.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        WorldConfig.from_file(p)
+    assert info.value.field.startswith(field), str(info.value)
