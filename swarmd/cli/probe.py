@@ -16,7 +16,6 @@ import math
 import sys
 import time
 import tomllib
-from pathlib import Path
 
 import numpy as np
 
@@ -74,11 +73,12 @@ def register(subparsers) -> None:
 def _driver_table(path: str | None) -> dict:
     if not path:
         return {}
+    from swarmd.config import CONFIG_FILE_LIMIT
+    from swarmd.files import read_text
+
     try:
-        doc = tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ConfigError("--config", path, "no such file") from None
-    except (OSError, tomllib.TOMLDecodeError) as exc:
+        doc = tomllib.loads(read_text(path, "--config", CONFIG_FILE_LIMIT))
+    except tomllib.TOMLDecodeError as exc:
         raise ConfigError("--config", path, f"not a readable TOML file ({exc})") from None
     d = doc.get("driver", {})
     if not isinstance(d, dict):

@@ -86,7 +86,9 @@ def main(argv=None) -> int:
     ap.add_argument("--records", required=True, help="sweep records written by swarm fit-law --records")
     ap.add_argument("--out", default="docs/science", help="directory for the figures and conclusions.json")
     args = ap.parse_args(argv)
-    records = json.loads(Path(args.records).read_text())
+    from swarmd.files import MIB, read_text
+
+    records = json.loads(read_text(args.records, "--records", 256 * MIB))
     rows = conclusion1()
     out = Path(args.out)
     figures(out, records, rows)

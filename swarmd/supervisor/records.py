@@ -158,19 +158,16 @@ def _num(v):
     return None if v is None else float(v)
 
 
-#: the columns each table must have for this swarmd to read and write it (from _SCHEMA)
 def _schema_columns() -> dict[str, set[str]]:
-    import re
-
-    out: dict[str, set[str]] = {}
-    for table, body in re.findall(r"CREATE TABLE IF NOT EXISTS (\w+) \((.*?)\)(?: WITHOUT ROWID)?;", _SCHEMA, re.S):
-        cols = set()
-        for part in re.split(r",\s*(?![^()]*\))", body):
-            word = part.strip().split(" ", 1)[0]
-            if word and word.upper() not in ("PRIMARY", "UNIQUE", "CHECK", "FOREIGN"):
-                cols.add(word)
-        out[table] = cols
-    return out
+    """The columns each table must have for this swarmd to read and write it: _SCHEMA as SQLite
+    itself reads it (built in a private in-memory database), not parsed by hand."""
+    con = sqlite3.connect(":memory:")
+    try:
+        con.executescript(_SCHEMA)
+        tables = [r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
+        return {t: {r[1] for r in con.execute(f"PRAGMA table_info({t})")} for t in tables}
+    finally:
+        con.close()
 
 
 _COLUMNS = _schema_columns()
