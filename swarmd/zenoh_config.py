@@ -220,20 +220,24 @@ CONFIG_FILE_KEYS = (
 )
 
 
-def named_files(settings: "ZenohSettings", field: str = "zenoh") -> list[tuple[str, str, str]]:
+def named_files(settings: "ZenohSettings", field: str = "zenoh",
+                config_field: str | None = None) -> list[tuple[str, str, str]]:
     """Every file these settings make zenoh (or us) read, as (field, path, kind); the config
-    file itself comes first. kind: "config", "password", "credentials", "pem", "key", "text"."""
+    file itself comes first. kind: "config", "password", "credentials", "pem", "key", "text".
+    `config_field` names the config file in errors (default `<field>.config_file`; `swarm router`
+    says --config)."""
     out: list[tuple[str, str, str]] = []
     if settings.config_file:
-        out.append((f"{field}.config_file", settings.config_file, "config"))
-        cfg = load_config_file(settings.config_file, f"{field}.config_file")
+        cfield = config_field or f"{field}.config_file"
+        out.append((cfield, settings.config_file, "config"))
+        cfg = load_config_file(settings.config_file, cfield)
         for key, kind in CONFIG_FILE_KEYS:
             try:
                 value = json.loads(cfg.get_json(key))
             except Exception:
                 value = None
             if isinstance(value, str) and value:
-                out.append((f"{field}.config_file ({key})", value, kind))
+                out.append((f"{cfield} ({key})", value, kind))
     if settings.password_file:
         out.append((f"{field}.password_file", settings.password_file, "password"))
     if settings.tls:
@@ -274,9 +278,11 @@ def check_named_file(field: str, path: str, kind: str) -> None:
         read_text(path, field, CREDENTIALS_FILE_LIMIT)
 
 
-def check_files(settings: "ZenohSettings", field: str = "zenoh") -> list[tuple[str, str, str]]:
-    """Check every file the settings name (swarmd --check); returns them as named_files does."""
-    files = named_files(settings, field)
+def check_files(settings: "ZenohSettings", field: str = "zenoh",
+                config_field: str | None = None) -> list[tuple[str, str, str]]:
+    """Check every file the settings name (swarmd --check, swarm router); returns them as
+    named_files does."""
+    files = named_files(settings, field, config_field)
     for f, path, kind in files:
         check_named_file(f, path, kind)
     return files

@@ -21,7 +21,7 @@ from pydantic import ValidationError
 
 from swarmd import sdnotify
 from swarmd.errors import ConfigError, SwarmdError
-from swarmd.zenoh_config import ZenohSettings, load_config_file, open_message, to_zenoh_config
+from swarmd.zenoh_config import ZenohSettings, check_files, load_config_file, open_message, to_zenoh_config
 
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
 
@@ -114,6 +114,8 @@ def run_router(settings: ZenohSettings, endpoints: list[str], stop: threading.Ev
 
 def _handler(args) -> int:
     settings, endpoints = router_settings(args.config, args.listen, args.connect)
+    # the credentials dictionary and TLS files the config names: one line before zenoh opens them
+    check_files(settings, config_field="--config")
     stop = threading.Event()
 
     def _on_signal(signum, frame):

@@ -139,3 +139,19 @@ def test_parser_message_keeps_only_a_fixed_vocabulary(text, expected):
     msg = parser_message(_Raised(text))
     assert msg == expected
     assert "S3cr3t" not in msg and "31415926" not in msg
+
+
+def test_router_checks_the_files_its_config_names_first(tmp_path):
+    creds = tmp_path / "credentials.txt"
+    cfg = tmp_path / "router.json5"
+    cfg.write_text('{ mode: "router", transport: { auth: { usrpwd: { dictionary_file: "%s" } } } }' % creds)
+    port = free_tcp_port()
+    cmd = router_command() + ["--config", str(cfg), "--listen", f"tcp/127.0.0.1:{port}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"swarm router: error: --config (transport/auth/usrpwd/dictionary_file)='{creds}': no such file"]
+    creds.write_text("robot01:S3cr3t-pw\nsupervisor S3cr3t-pw\n")
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=30)
+    line = _assert_quiet("dictionary", proc.stdout, proc.stderr)
+    assert proc.returncode == 2 and "line 2 is not user:password (the line is not shown)" in line
