@@ -155,6 +155,7 @@ class SimSwarm:
         place_robots(world, setup, ids, region)
         srv = self.server
         srv.set_world(world)
+        self._drops_before = self._drops_now()
         self._trials += 1
         trial_id = f"{self.swarm_id}-{self._trials}"
         params = trial_params(setup, cfg)
@@ -189,12 +190,17 @@ class SimSwarm:
                 break
         return self._outcome(rec, world, cfg, region, wall0, trial_id)
 
+    def _drops_now(self) -> int:
+        """Messages dropped so far by the server and by every member (the agents count for life)."""
+        srv = self.server
+        return srv.drops.total + sum(sum(s["drops"].values()) for s in srv.status.values())
+
     def _outcome(self, rec: TrialRecorder, world: World, cfg: WorldConfig, region, wall0: float,
                  trial_id: str, late_ticks: int | None = None) -> dict:
         srv = self.server
         poses = world.poses()
         final = np.array([poses[r] for r in sorted(poses)]).reshape(-1, 3)
-        drops = srv.drops.total + sum(sum(s["drops"].values()) for s in srv.status.values())
+        drops = max(0, self._drops_now() - getattr(self, "_drops_before", 0))  # this trial's only
         faults = sorted({f"{e['robot']}:{e['detail']}" for e in srv.events if e["kind"] == "fault"})
         return rec.outcome(engine=self.engine, cfg=cfg, final_poses=final, region=region, trial_id=trial_id,
                            sim_seconds=world.t, ticks=world.tick, wall0=wall0, collisions=world.stats,

@@ -34,8 +34,11 @@ from swarmd.messages import DropCounter, pack, receive_sample
 
 log = logging.getLogger("sim.server")
 
-#: events kept per robot per trial (beyond: counted as event:flood and dropped)
-MAX_EVENTS_PER_ROBOT = 2000
+#: events kept per robot and kind per trial (beyond: counted as event:flood and dropped). Per kind,
+#: so that a flood of one kind on a robot's key (say forged detections) cannot crowd out the
+#: robot's own reset acknowledgement; a forger holding the robot's key (no ACL, as on the sim's
+#: loopback bus) can still crowd out events of the kind it floods: `swarm acl` is the cure.
+MAX_EVENTS_PER_ROBOT = 500
 #: how long a tick waits for a live robot's command before going on without it (s)
 CMD_TIMEOUT_S = 30.0
 
@@ -59,7 +62,7 @@ class SimServer:
         self.lost: list[dict] = []  # {"robot", "t_s", "tick"} of robots that died during a run
         self.late_ticks = 0  # ticks that went on without some robot's command (timeout)
         self.events: list[dict] = []  # every member's event received (validated), in arrival order
-        self._event_counts: dict[str, int] = {}
+        self._event_counts: dict[tuple[str, str], int] = {}
         self.status: dict[str, dict] = {}  # latest status message per member
         self._pubs: dict[str, object] = {}
         self._subs = [
@@ -108,11 +111,12 @@ class SimServer:
         if not self._member(ev["robot"], "event"):
             return
         with self._cond:
-            n = self._event_counts.get(ev["robot"], 0)
+            key = (ev["robot"], ev["kind"])
+            n = self._event_counts.get(key, 0)
             if n >= MAX_EVENTS_PER_ROBOT:
                 self.drops.add("event:flood")
                 return
-            self._event_counts[ev["robot"]] = n + 1
+            self._event_counts[key] = n + 1
             self.events.append(ev)
             self._cond.notify_all()
 

@@ -281,6 +281,7 @@ class Agent:
                 d.stop()
                 self._set_faults(("stale:observe",))
                 log.debug("%s", exc)
+            self._publish_status()  # once a second even while no observation comes
             return None
         except DriverFault as exc:
             d.stop()
