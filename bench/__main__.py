@@ -5,9 +5,9 @@ from __future__ import annotations
 import sys
 import time
 
-from bench import campaign_time, coverage_speed, load_30, lockstep, sweep_time, world_speed
+from bench import batch_speed, campaign_time, coverage_speed, flood, load_30, lockstep, sweep_time, world_speed
 
-BENCH_MODULES = [coverage_speed, sweep_time, world_speed, lockstep, campaign_time, load_30]
+BENCH_MODULES = [coverage_speed, sweep_time, world_speed, batch_speed, lockstep, flood, campaign_time, load_30]
 
 
 def main() -> int:
