@@ -1,17 +1,37 @@
-"""Agent processes for the simulator: one `swarmd` daemon per robot, with a generated config.
+"""Agent processes for the simulator: swarmd agents with generated configs, one or several per
+process.
 
-Each agent is `python -m swarmd.cli.agent_main --config rNN.toml` (the same program systemd runs
-on a robot laptop), a Zenoh client of the sim server's router. Agents die with their launcher
-(Linux PR_SET_PDEATHSIG), so a SIGKILLed launcher leaves no orphans.
+With one agent per process each is `python -m swarmd.cli.agent_main --config rNN.toml` (the same
+program systemd runs on a robot laptop); with M per process, `python -m sim.agent_host --config
+... --config ...` runs M unchanged agents (each its own identity, session and token) in one
+interpreter. Either way they are Zenoh clients of the sim server's router, and they die with
+their launcher (Linux PR_SET_PDEATHSIG), so a SIGKILLed launcher leaves no orphans. A killed host
+takes its agents down together.
 """
 
 from __future__ import annotations
 
+import math
+import os
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from swarmd.errors import ConfigError
+
+
+def agents_per_process(n_robots: int, requested: int | str | None = "auto") -> int:
+    """How many agents share a process: `requested`, or automatically enough processes to keep
+    every core busy (two per core, so that one waiting on the bus leaves the core to another) and
+    no more (each interpreter costs ~60 MB and a start-up)."""
+    if requested in (None, "auto"):
+        procs = 2 * (os.cpu_count() or 1)
+        return max(1, math.ceil(n_robots / procs))
+    if isinstance(requested, bool) or not isinstance(requested, int) or requested < 1:
+        raise ConfigError("--agents-per-process", requested, "must be an integer >= 1 (or auto)")
+    return requested
 
 
 def die_with_parent() -> None:
@@ -45,23 +65,45 @@ class AgentProcesses:
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
         self.log_level = log_level
-        self.procs: dict[str, subprocess.Popen] = {}
+        self.procs: dict[str, subprocess.Popen] = {}  # robot id -> the process its agent runs in
+        self._logs: dict[str, Path] = {}
 
     def spawn(self, robot_id: str, config: dict) -> None:
+        """One agent, one process: the swarmd daemon itself."""
+        self.spawn_group({robot_id: config})
+
+    def spawn_group(self, configs: dict[str, dict]) -> None:
+        """Agents sharing one process (sim/agent_host.py when more than one)."""
         from sim.emulators import toml_text
 
-        cfg_path = self.directory / f"{robot_id}.toml"
-        cfg_path.write_text(toml_text(config))
-        logf = open(self.directory / f"{robot_id}.log", "ab")
-        self.procs[robot_id] = subprocess.Popen(
-            [sys.executable, "-m", "swarmd.cli.agent_main", "--config", str(cfg_path), "--log-level", self.log_level],
-            stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, preexec_fn=die_with_parent,
-        )
+        paths = []
+        for rid, config in configs.items():
+            path = self.directory / f"{rid}.toml"
+            path.write_text(toml_text(config))
+            paths.append(str(path))
+        ids = list(configs)
+        name = ids[0] if len(ids) == 1 else f"{ids[0]}-{ids[-1]}"
+        logf = open(self.directory / f"{name}.log", "ab")
+        if len(ids) == 1:
+            cmd = [sys.executable, "-m", "swarmd.cli.agent_main", "--config", paths[0], "--log-level", self.log_level]
+        else:
+            cmd = [sys.executable, "-m", "sim.agent_host", "--log-level", self.log_level]
+            for path in paths:
+                cmd += ["--config", path]
+        proc = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                preexec_fn=die_with_parent)
         logf.close()
+        for rid in ids:
+            self.procs[rid] = proc
+            self._logs[rid] = self.directory / f"{name}.log"
 
     def running(self) -> bool:
         """True while any agent process is alive."""
-        return any(p.poll() is None for p in self.procs.values())
+        return any(p.poll() is None for p in self.processes())
+
+    def processes(self) -> list[subprocess.Popen]:
+        """Each process once (several agents may share one)."""
+        return list({id(p): p for p in self.procs.values()}.values())
 
     def alive(self, robot_id: str) -> bool:
         p = self.procs.get(robot_id)
@@ -72,17 +114,18 @@ class AgentProcesses:
 
     def tail(self, robot_id: str) -> str:
         try:
-            return (self.directory / f"{robot_id}.log").read_text(errors="replace").strip().splitlines()[-1][-300:]
+            path = self._logs.get(robot_id, self.directory / f"{robot_id}.log")
+            return path.read_text(errors="replace").strip().splitlines()[-1][-300:]
         except (OSError, IndexError):
             return "(no log)"
 
     def close(self, timeout_s: float = 10.0) -> None:
         """SIGTERM every agent (their wheels stop first), then SIGKILL what is left."""
-        for p in self.procs.values():
+        for p in self.processes():
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + timeout_s
-        for p in self.procs.values():
+        for p in self.processes():
             try:
                 p.wait(max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:

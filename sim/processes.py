@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.agents import AgentProcesses, agent_config
+from sim.agents import agents_per_process as agents_per_process_of
 from sim.config import WorldConfig
 from sim.server import SimServer
 from sim.trial import (TrialRecorder, TrialSetup, deep_merge, nominal_d1, place_robots, release_region, trial_params,
@@ -50,7 +51,8 @@ class SimSwarm:
     def __init__(self, n_robots: int, world: WorldConfig | dict | None = None, *, law: str = "eq9",
                  seed: int = 0, swarm_id: str | None = None, endpoint: str | None = None,
                  control: dict | None = None, workdir: str | Path | None = None, quiet: bool = True,
-                 start_timeout_s: float = 120.0, agent_log_level: str = "WARNING"):
+                 start_timeout_s: float = 120.0, agent_log_level: str = "WARNING",
+                 agents_per_process: int | str | None = 1):
         self._closing = threading.Event()  # set by close(): a real-time run in another thread ends
         if not isinstance(n_robots, int) or isinstance(n_robots, bool) or not 1 <= n_robots <= MAX_ROBOTS:
             raise ConfigError("--robots", n_robots, f"must be an integer from 1 to {MAX_ROBOTS} for the processes engine")
@@ -76,6 +78,7 @@ class SimSwarm:
         self.quiet = quiet
         self.start_timeout_s = start_timeout_s
         self.agents = AgentProcesses(self.workdir / "agents", agent_log_level)
+        self.agents_per_process = agents_per_process_of(n_robots, agents_per_process)
         self.robot_ids = [f"r{i:02d}" for i in range(n_robots)]
         self.session = None
         self.server: SimServer | None = None
@@ -97,8 +100,10 @@ class SimSwarm:
         self.session = open_session(ZenohSettings(mode="router", listen=[self.endpoint], gossip=False))
         self.server = SimServer(self.session, self.swarm_id)
         self._before_agents()
-        for rid in self.robot_ids:
-            self.agents.spawn(rid, self.agent_config(rid))
+        m = self.agents_per_process
+        for k in range(0, len(self.robot_ids), m):
+            group = self.robot_ids[k : k + m]
+            self.agents.spawn_group({rid: self.agent_config(rid) for rid in group})
         missing = self.server.wait_for_robots(self.robot_ids, self.start_timeout_s, self.agents.running)
         if missing:
             logs = "; ".join(self.agents.tail(r) for r in sorted(missing)[:2])
@@ -113,7 +118,7 @@ class SimSwarm:
         return agent_config(rid, self.swarm_id, self.endpoint, self.law_name, self.control)
 
     def kill_agent(self, rid: str, sig=None) -> None:
-        """Kill one agent process (fault tests)."""
+        """Kill the process of one agent (fault tests; it takes the agents it hosts with it)."""
         import signal
 
         self.agents.kill(rid, signal.SIGKILL if sig is None else sig)
