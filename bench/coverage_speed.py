@@ -13,7 +13,7 @@ import json
 import time
 
 import numpy as np
-from tqdm import tqdm
+from swarmd.progress import progress_bar
 
 from swarmd.science.coverage import CoverageModel
 from swarmd.science.formation import crosswind_line
@@ -42,7 +42,7 @@ def run(n: int = 10, count: int = 20, wind: float = 1.0, stability: str = "E-F",
     cases = placements(model, n, count, seed)
     fast, direct = [], []
     t_fast = t_direct = 0.0
-    for pos in tqdm(cases, desc="placements", unit="placement"):
+    for pos in progress_bar(cases, desc="placements", unit="placement"):
         t = time.perf_counter()
         fast.append(model.coverage_cells(pos))
         t_fast += time.perf_counter() - t

@@ -13,7 +13,7 @@ import argparse
 import time
 
 import numpy as np
-from tqdm import tqdm
+from swarmd.progress import progress_bar
 
 from swarmd.driver import Command
 from sim.world import World
@@ -35,7 +35,7 @@ def time_ticks(n_robots: int, model: str, ticks: int, use_map: bool = False, see
     for _ in range(100):  # warm up: let a filament plume fill in
         w.step({})
     times = np.empty(ticks)
-    for k in tqdm(range(ticks), desc=f"{n_robots} robots, {model}{' +map' if use_map else ''}", leave=False):
+    for k in progress_bar(range(ticks), desc=f"{n_robots} robots, {model}{' +map' if use_map else ''}", leave=False):
         cmds = {r: Command(float(rng.uniform(0, 0.1)), float(rng.uniform(-1, 1))) for r in ids}
         t0 = time.perf_counter()
         w.step(cmds)

@@ -76,6 +76,16 @@ def pose_fix(swarm: str, robot: str) -> str:
     return f"{robot_root(swarm, robot)}/pose_fix"
 
 
+def ack(swarm: str, robot: str) -> str:
+    """A robot's acknowledgements of control messages that carry an id (protocol draft v2)."""
+    return f"{robot_root(swarm, robot)}/ack"
+
+
+def heartbeat(swarm: str) -> str:
+    """The supervisor's dead-man heartbeat (protocol draft v2)."""
+    return f"swarm/{swarm}/heartbeat"
+
+
 # Lockstep protocol between the sim server and the sim drivers.
 def sim_obs(swarm: str, robot: str) -> str:
     return f"sim/{swarm}/robots/{robot}/obs"

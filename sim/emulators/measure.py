@@ -15,7 +15,7 @@ import sys
 import time
 
 import numpy as np
-from tqdm import tqdm
+from swarmd.progress import progress_bar
 
 from drivers.gas.bridge import Channel, GasBridge
 from drivers.roomba.base import RoombaBase
@@ -59,7 +59,7 @@ def bump_stop(repeats: int) -> dict:
     _wait(lambda: b.state().frames > 0)
     times = []
     try:
-        for _ in tqdm(range(repeats), desc="bump->stop", file=sys.stderr):
+        for _ in progress_bar(range(repeats), desc="bump->stop"):
             b.drive(0.2, 0.0)
             _wait(lambda: e.right_mm_s == 200)
             t0 = time.monotonic()
@@ -83,7 +83,7 @@ def urg_reconnect(repeats: int) -> dict:
     handshake = time.monotonic() - t0
     times = []
     try:
-        for _ in tqdm(range(repeats), desc="urg replug", file=sys.stderr):
+        for _ in progress_bar(range(repeats), desc="urg replug"):
             _wait(lambda: u.faults() == ())
             e.unplug()
             _wait(lambda: "serial:urg" in u.faults())

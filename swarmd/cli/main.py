@@ -8,13 +8,14 @@ line naming the argument and its value, and exit status 2.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
-from swarmd.cli import certs, probe, router, science, sim, trials
+from swarmd.cli import certs, ls, probe, router, science, sim, trials
 from swarmd.errors import ConfigError, SwarmdError
 
 # Subcommand modules, in the order they appear in --help.
-COMMAND_MODULES = (sim, science, trials, probe, router, certs)
+COMMAND_MODULES = (sim, science, trials, ls, probe, router, certs)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -32,6 +33,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one `swarm` command. Output cut short by its reader (`swarm ls | head`) ends quietly."""
+    try:
+        rc = _dispatch(argv)
+        sys.stdout.flush()  # inside the try: a closed pipe surfaces here, not at interpreter exit
+        return rc
+    except BrokenPipeError:
+        # The reader left. Point stdout at /dev/null so that the interpreter's last flush is
+        # silent too, and exit like a program killed by SIGPIPE (128 + 13).
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return 141
+
+
+def _dispatch(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -20,6 +20,7 @@ import numpy as np
 
 from swarmd.driver import DriverFault
 from swarmd.errors import ConfigError
+from swarmd.progress import progress_bar
 
 
 
@@ -208,8 +209,6 @@ def run_calibrate(args) -> int:
 
 
 def _calibrate(args) -> int:
-    from tqdm import tqdm
-
     from drivers.gas import calibration as cal
 
     r = _resolve(args)
@@ -227,7 +226,7 @@ def _calibrate(args) -> int:
     try:
         t_start = time.monotonic()
         total = args.warmup + args.seconds
-        with tqdm(total=round(total, 1), unit="s", desc="gas calibration", file=sys.stderr) as bar:
+        with progress_bar(total=round(total, 1), unit="s", desc="gas calibration") as bar:
             while (now := time.monotonic()) - t_start < total:
                 bar.n = round(min(now - t_start, total), 1)
                 bar.refresh()

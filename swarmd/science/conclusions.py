@@ -14,7 +14,7 @@ import argparse
 import json
 from pathlib import Path
 
-from tqdm import tqdm
+from swarmd.progress import progress_bar
 
 from swarmd.science.coverage import CoverageModel
 from swarmd.science.fitlaw import dependence_summary
@@ -26,7 +26,7 @@ CASES = [(u, n, st) for st in ("A-B", "E-F") for u in (0.2, 1.0, 4.0) for n in (
 
 def conclusion1(cases=CASES, starts: int = 6, seed: int = 0) -> list[dict]:
     rows = []
-    for u, n, st in tqdm(cases, desc="line vs free", unit="case"):
+    for u, n, st in progress_bar(cases, desc="line vs free", unit="case"):
         model = CoverageModel(u, st)
         line = optimize_line(model, n)
         free = optimize_free(model, n, method="global", starts=starts, seed=seed)

@@ -13,7 +13,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 import numpy as np
-from tqdm import tqdm
+from swarmd.progress import progress_bar
 
 from swarmd.errors import ConfigError
 from swarmd.science.coverage import (DEFAULT_CELL_M, DEFAULT_K_M3PG, DEFAULT_Q_GPS, DEFAULT_REGION_M,
@@ -97,7 +97,7 @@ def run_sweep(spec: SweepSpec, workers: int | None = 2, progress: bool = True) -
     tasks.sort(key=lambda t: t[0])
     workers = min(int(workers or os.cpu_count() or 1), len(tasks))
     records: list[dict] = []
-    bar = tqdm(total=len(tasks), desc="sweep (wind x class)", unit="task", disable=not progress, file=None)
+    bar = progress_bar(total=len(tasks), desc="sweep (wind x class)", unit="task", disable=not progress)
     if workers <= 1:
         for t in tasks:
             records.extend(_run_task(t))
