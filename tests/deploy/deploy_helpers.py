@@ -33,6 +33,17 @@ def certs_command() -> list[str]:
     return [sys.executable, "-m", "swarmd.cli", "certs"]
 
 
+def swarm_cmd() -> list[str]:
+    """`swarm` (the console script when installed, else `python -m swarmd.cli`)."""
+    swarm = Path(sys.executable).with_name("swarm")
+    return [str(swarm)] if swarm.exists() else [sys.executable, "-m", "swarmd.cli"]
+
+
+def swarm_run(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    """`swarm ARGS` as a subprocess, output captured."""
+    return subprocess.run(swarm_cmd() + list(args), capture_output=True, text=True, timeout=timeout)
+
+
 def rewrite(name: str, tmp_path: Path, port: int, replacements: dict[str, str] | None = None) -> Path:
     """A temp copy of a shipped config with its port(s) and /etc paths pointed at the test's."""
     text = (ZENOH_DIR / name).read_text()

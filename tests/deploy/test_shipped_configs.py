@@ -50,6 +50,24 @@ def test_config_loads_and_is_safe(path):
         assert bool(tls.get("enable_mtls")) == ("mtls" in path.name)
 
 
+SHIPPED_ACL = {
+    "router-secure.json5": ["--credentials", "/etc/swarmd/zenoh/credentials.txt"],
+    "router-mtls.json5": ["--mtls"],
+}
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED_ACL))
+def test_shipped_acl_configs_are_what_swarm_acl_writes(name, tmp_path):
+    """One copy of the rules: the shipped files are `swarm acl` output (regenerate, never hand-edit)."""
+    from swarmd.cli.main import main
+
+    out = tmp_path / name
+    rc = main(["acl", "--robots", "robot01,robot02,robot03", "--localisation", "localisation",
+               *SHIPPED_ACL[name], "--out", str(out)])
+    assert rc == 0
+    assert (ZENOH_DIR / name).read_text() == out.read_text()
+
+
 def test_secure_router_rules_cover_the_keys_of_the_protocol():
     from swarmd import keys
 
@@ -57,27 +75,34 @@ def test_secure_router_rules_cover_the_keys_of_the_protocol():
     acl = get(cfg, "access_control")
     assert acl["enabled"] is True and acl["default_permission"] == "deny"
     rules = {r["id"]: r for r in acl["rules"]}
-    policies = {tuple(p["subjects"]): set(p["rules"]) for p in acl["policies"]}
+    subject_of = {u: s["id"] for s in acl["subjects"] for u in s["usernames"]}
+    policies = {s: set(p["rules"]) for p in acl["policies"] for s in p["subjects"]}
 
-    def allowed(subject, message, key, flow="ingress"):
-        for rid in policies[(subject,)]:
+    def allowed(user, message, key, flow="ingress"):
+        for rid in policies[subject_of[user]]:
             r = rules[rid]
             if message in r["messages"] and flow in r["flows"] and any(
                     zenoh.KeyExpr(k).includes(zenoh.KeyExpr(key)) for k in r["key_exprs"]):
                 return True
         return False
 
-    s, r = "lab", "robot01"
-    assert allowed("robots", "put", keys.state(s, r)) and allowed("robots", "put", keys.event(s, r))
-    assert allowed("robots", "liveliness_token", keys.liveliness(s, r))
-    for key in (keys.control(s), keys.robot_control(s, r), keys.wind(s)):
-        assert not allowed("robots", "put", key)
+    s = "lab"
+    for r, other in (("robot01", "robot02"), ("robot03", "robot01")):
+        for key in (keys.state(s, r), keys.event(s, r), keys.status(s, r), keys.ack(s, r)):
+            assert allowed(r, "put", key) and not allowed(other, "put", key)
+            assert not allowed("supervisor", "put", key) and not allowed("observer", "put", key)
+        assert allowed(r, "liveliness_token", keys.liveliness(s, r))
+        assert not allowed(other, "liveliness_token", keys.liveliness(s, r))
+    for key in (keys.control(s), keys.robot_control(s, "robot01"), keys.wind(s), keys.heartbeat(s),
+                keys.pose_fix(s, "robot01")):
         assert allowed("supervisor", "put", key)
-        assert not allowed("observer", "put", key)
-    assert not allowed("supervisor", "put", keys.state(s, r))
-    for subject in ("robots", "supervisor", "observer"):
-        assert allowed(subject, "declare_subscriber", keys.state_all(s))
-        assert allowed(subject, "put", keys.state(s, r), flow="egress")
+        assert not allowed("robot01", "put", key) and not allowed("observer", "put", key)
+    assert allowed("localisation", "put", keys.pose_fix(s, "robot02"))
+    assert not allowed("localisation", "put", keys.control(s))
+    for user in ("robot01", "supervisor", "observer", "localisation"):
+        assert allowed(user, "declare_subscriber", keys.state_all(s))
+        assert allowed(user, "liveliness_query", keys.liveliness_all(s))
+        assert allowed(user, "put", keys.status(s, "robot01"), flow="egress")  # statuses reach the supervisor
     # the mTLS router applies the same rules, to certificate common names
     mtls = get(zenoh.Config.from_file(str(ZENOH_DIR / "router-mtls.json5")), "access_control")
     assert mtls["rules"] == acl["rules"] and mtls["policies"] == acl["policies"]
