@@ -21,7 +21,7 @@ import time
 from swarmd import keys
 from swarmd.cli.connect import add_connection_arguments, find_swarm, open_console_session
 from swarmd.cli.live import SwarmView
-from swarmd.cli.mcap_log import SwarmRecording
+from swarmd.cli.mcap_log import SwarmLog, SwarmRecording
 
 
 def _seconds(text: str) -> float:
@@ -45,12 +45,16 @@ def register(subparsers) -> None:
 
 
 class Recorder:
-    """Feeds a SwarmView's messages (and the sim's laser scans) into a SwarmRecording."""
+    """Feeds a SwarmView's messages (and the sim's laser scans) into a SwarmLog: an MCAP file
+    (`swarm record`) or Foxglove's live server (`swarm watch --foxglove`). With `view` given,
+    it listens to that view instead of making its own (close() then leaves the view open)."""
 
-    def __init__(self, session, swarm: str, rec: SwarmRecording):
+    def __init__(self, session, swarm: str, rec: SwarmLog, view: SwarmView | None = None):
         self.rec = rec
         self.counts: dict[str, int] = {}
-        self.view = SwarmView(session, swarm, listeners=[self.on_message])
+        self._own_view = view is None
+        self.view = SwarmView(session, swarm) if view is None else view
+        self.view.listeners.append(self.on_message)
         self._scans = session.declare_subscriber(keys.sim_obs(swarm, "*"), self._on_obs)
 
     def _count(self, kind: str) -> None:
@@ -100,7 +104,10 @@ class Recorder:
             self._scans.undeclare()
         except Exception:
             pass
-        self.view.close()
+        if self._own_view:
+            self.view.close()
+        elif self.on_message in self.view.listeners:
+            self.view.listeners.remove(self.on_message)
 
 
 def cmd_record(args) -> int:
