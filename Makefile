@@ -16,7 +16,17 @@ install: $(BIN)/swarm
 demo: install
 	$(BIN)/swarm demo --out runs/demo
 
-test: install
+# The live view's browser test drives Debian's chromium (playwright is in the test extra; it
+# never downloads a browser of its own). CI runs as root on a fresh Debian machine: install it.
+CHROMIUM ?= /usr/bin/chromium
+
+$(CHROMIUM):
+	@echo "make test: installing Debian's chromium for the browser test (about a minute)"
+	@if [ "$$(id -u)" != 0 ]; then echo "make test: $(CHROMIUM) is missing: run 'sudo apt-get install -y chromium' (or make test as root)"; exit 1; fi
+	DEBIAN_FRONTEND=noninteractive apt-get update -q
+	DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium
+
+test: install $(CHROMIUM)
 	$(BIN)/python -m pytest -q
 
 bench: install

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import sys
 from pathlib import Path
 
@@ -38,6 +39,7 @@ def register(subparsers) -> None:
     check = sub.add_parser("check", help="validate a spec and print its plan without running anything")
     check.add_argument("spec")
     check.add_argument("--repeats", type=int_at_least("--repeats", 1))
+    check.add_argument("--json", action="store_true", help="print the plan as JSON")
     check.set_defaults(func=cmd_check)
 
     show = sub.add_parser("show", help="print the campaigns, or a campaign's success table or trials")
@@ -45,6 +47,7 @@ def register(subparsers) -> None:
     show.add_argument("--campaign", type=int_at_least("--campaign", 1))
     show.add_argument("--trials", action="store_true", help="one line per trial instead of per configuration")
     show.add_argument("--list", action="store_true", help="list the campaigns in the database")
+    show.add_argument("--json", action="store_true", help="print JSON instead of a table")
     show.set_defaults(func=cmd_show)
 
     exp = sub.add_parser("export", help="write a campaign's trials (or one trajectory) as CSV")
@@ -141,6 +144,11 @@ def cmd_check(args) -> int:
     if spec.mode == "sim":
         check_worlds(spec)
     configs = configurations(spec)
+    if args.json:
+        print(json.dumps({"name": spec.name, "mode": spec.mode, "repetitions": spec.repetitions,
+                          "trials": len(configs) * spec.repetitions,
+                          "configurations": [{"key": c.key, "d1_m": c.d1_m} for c in configs]}, indent=2))
+        return 0
     print(f"{spec.name}: {len(configs)} configurations x {spec.repetitions} repetitions = "
           f"{len(configs) * spec.repetitions} trials ({spec.mode})")
     for c in configs:
@@ -201,7 +209,11 @@ def cmd_resume(args) -> int:
                 executor.close()
 
 
-def _print_rows(header: list[str], rows: list[list]) -> None:
+def _print_rows(header: list[str], rows: list[list], as_json: bool = False, extra: dict | None = None) -> None:
+    """A table, or with `as_json` one JSON document: {**extra, "rows": [{column: value}, ...]}."""
+    if as_json:
+        print(json.dumps({**(extra or {}), "rows": [dict(zip(header, r)) for r in rows]}, indent=2, default=str))
+        return
     text = [[("" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))) for v in r] for r in rows]
     widths = [max(len(h), *(len(r[i]) for r in text)) if text else len(h) for i, h in enumerate(header)]
     print("  ".join(h.ljust(w) for h, w in zip(header, widths)))
@@ -216,22 +228,26 @@ def cmd_show(args) -> int:
         if args.list:
             rows = [[c["id"], c["name"], c["mode"], c["status"], f"{c['n_done']}/{c['n_trials']}", c["n_success"]]
                     for c in store.campaigns()]
-            _print_rows(["id", "name", "mode", "status", "done", "successes"], rows)
+            _print_rows(["id", "name", "mode", "status", "done", "successes"], rows, args.json)
             return 0
         camp = store.campaign(args.campaign)
         counts = store.counts(camp["id"])
-        print(f"campaign {camp['id']}: {camp['name']} [{camp['status']}] {counts['done']}/{counts['total']} done, "
-              f"{counts['successes']} successes")
+        head = {"campaign": camp["id"], "name": camp["name"], "status": camp["status"], "done": counts["done"],
+                "total": counts["total"], "successes": counts["successes"]}
+        if not args.json:
+            print(f"campaign {camp['id']}: {camp['name']} [{camp['status']}] {counts['done']}/{counts['total']} done, "
+                  f"{counts['successes']} successes")
         if args.trials:
             cols = ["id", "config_key", "repetition", "status", "success", "established", "time_to_formation_s",
                     "first_detection_s", "detecting_robot", "formation_error", "collisions", "dropped_messages"]
-            _print_rows(cols, [[r[c] for c in cols] for r in store.trials(camp["id"])])
+            _print_rows(cols, [[r[c] for c in cols] for r in store.trials(camp["id"])], args.json, head)
             return 0
         table = success_table(store.iter_trials_for_stats(camp["id"]))
         _print_rows(
             ["plume", "wind", "robots", "formation", "D1_m", "law", "trials", "successes", "rate", "ci_low", "ci_high"],
             [[r["plume"], r["wind_mps"], r["robots"], r["formation"], r["d1_m"], "yes" if r["d1_is_law"] else "",
               r["trials"], r["successes"], r["rate"], r["ci_low"], r["ci_high"]] for r in table],
+            args.json, head,
         )
     return 0
 
