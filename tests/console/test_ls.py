@@ -147,3 +147,28 @@ def test_the_table_shows_v2_status_fields_and_works_without_them():
     assert "heartbeat_lost,stale:wind" in lines[2] and "81%" in lines[2]
     estopped = RobotView("r3", alive=True, status={**v1, "estop": True})
     assert estopped.mode() == "estop" and RobotView("r4").mode() == "lost" and RobotView("r5", alive=True).mode() == "unknown"
+
+
+def test_ls_sees_hundreds_of_robots(tmp_path):
+    """Beyond 256 tokens the default liveliness handler hangs (docs/operate.md): ls uses callbacks."""
+    from swarmd.zenoh_config import free_tcp_port
+
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    rcfg = zenoh.Config()
+    rcfg.insert_json5("mode", '"router"')
+    rcfg.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    rcfg.insert_json5("scouting/multicast/enabled", "false")
+    router = zenoh.open(rcfg)
+    holder = client(endpoint)
+    try:
+        tokens = [holder.liveliness().declare_token(keys.liveliness("big", f"r{i:03d}")) for i in range(300)]
+        t0 = time.monotonic()
+        proc = run_swarm("ls", "--json", "--endpoint", endpoint, "--listen", "0")
+        assert proc.returncode == 0, proc.stderr
+        doc = json.loads(proc.stdout)
+        assert len(doc["robots"]) == 300 and all(r["mode"] == "unknown" and r["alive"] for r in doc["robots"])
+        assert time.monotonic() - t0 < 20
+        del tokens
+    finally:
+        holder.close()
+        router.close()
