@@ -20,13 +20,16 @@ class StopRun(Exception):
 
 
 class LiveSim:
-    """SimSwarm(n) running one long trial in a thread, paced to `tick_hz` ticks per wall second."""
+    """SimSwarm(n) running one long trial in a thread, paced to `tick_hz` ticks per wall second
+    (never faster; slower when the machine is busy)."""
 
-    def __init__(self, n: int = 3, tick_hz: float = 25.0, swarm_id: str | None = None, seed: int = 1):
+    def __init__(self, n: int = 3, tick_hz: float = 25.0, swarm_id: str | None = None, seed: int = 1,
+                 upwind: bool = False):
         from sim.launcher import SimSwarm
 
         self.swarm = SimSwarm(n, {"wind": {"speed_mps": 1.0}}, seed=seed, swarm_id=swarm_id)
         self.tick_hz = tick_hz
+        self.upwind = upwind  # the eq 17 sweep: the robots keep moving up-wind
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
@@ -64,7 +67,8 @@ class LiveSim:
 
         def run() -> None:
             try:
-                self.swarm.run_trial(TrialSetup(seed=1, seconds=1e6, record_trajectory=False), progress=pace)
+                self.swarm.run_trial(TrialSetup(seed=1, seconds=1e6, record_trajectory=False,
+                                                       upwind=self.upwind), progress=pace)
             except StopRun:
                 pass
             except BaseException as exc:  # reported by the tests that need the run
@@ -101,6 +105,8 @@ def run_swarm(*args: str, timeout: float = 60.0, input: str | None = None) -> su
 
 
 def ls_json(sim: LiveSim, *extra: str) -> dict:
-    proc = run_swarm("ls", "--json", "--endpoint", sim.endpoint, *extra)
+    """`swarm ls --json`, listening up to 10 s (it prints as soon as every robot has a state and
+    a status: the machine may be busy)."""
+    proc = run_swarm("ls", "--json", "--endpoint", sim.endpoint, "--listen", "10", *extra)
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout)

@@ -7,6 +7,7 @@ import ast
 import json
 import os
 import pty
+import select
 import subprocess
 
 from swarmd.progress import bars_wanted, progress_bar
@@ -45,7 +46,10 @@ def test_a_bar_is_drawn_on_a_terminal_and_nowhere_else(monkeypatch):
             for _ in bar:
                 pass
         tty.flush()
-        drawn = os.read(master, 65536).decode()
+        chunks = []
+        while select.select([master], [], [], 0.5)[0]:  # everything the bar wrote (the pty hands it over in pieces)
+            chunks.append(os.read(master, 65536))
+        drawn = b"".join(chunks).decode()
     os.close(master)
     assert "work" in drawn and "50/50" in drawn
     r, w = os.pipe()

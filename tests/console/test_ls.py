@@ -52,7 +52,7 @@ def test_ls_lists_every_live_robot_with_its_state_and_status(sim):
         assert math.dist(r["pose"][:2], truth[rid][:2]) < 1.0
     assert doc["console_drops"] == {}
 
-    proc = run_swarm("ls", "--endpoint", sim.endpoint, "--swarm", sim.swarm_id, "--robot", "r01")
+    proc = run_swarm("ls", "--endpoint", sim.endpoint, "--swarm", sim.swarm_id, "--robot", "r01", "--listen", "10")
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
     assert lines[0] == f"swarm {sim.swarm_id}: 1 live robots"

@@ -76,7 +76,7 @@ def test_the_page_shows_robots_moving_and_its_estop_stops_every_robot():
     from playwright.sync_api import sync_playwright
 
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
-    with LiveSim(4, tick_hz=20) as sim:
+    with LiveSim(4, tick_hz=20, upwind=True) as sim:
         watch = Watch("--endpoint", sim.endpoint, "--swarm", sim.swarm_id)
         try:
             watch.wait_up()
