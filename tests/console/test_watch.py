@@ -249,3 +249,33 @@ def test_foxglove_live_server_advertises_and_streams_the_swarm(sim):
     finally:
         rc, err = watch.stop()
     assert rc == 0, err
+
+
+def test_watch_counts_malformed_messages_and_bad_input_is_one_line(sim):
+    from swarmd import keys
+
+    watch = Watch("--endpoint", sim.endpoint)
+    try:
+        watch.wait_up()
+        for _ in range(3):
+            sim.swarm.session.put(keys.state(sim.swarm_id, "r00"), b"\xc1 not msgpack")
+            sim.swarm.session.put(keys.event(sim.swarm_id, "r02"), b"\x93\x01\x02\x03")
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            doc = json.loads(get(watch.url + "/api/robots")[1])
+            if doc["console_drops"].get("state:not_msgpack", 0) >= 3 and doc["console_drops"].get("event:not_a_map", 0) >= 3:
+                break
+            time.sleep(0.2)
+        assert doc["console_drops"]["state:not_msgpack"] >= 3 and doc["console_drops"]["event:not_a_map"] >= 3
+        assert sorted(r["robot"] for r in doc["robots"]) == sim.robot_ids
+        # its port is taken now: a second watch on it ends with one line
+        t0 = time.monotonic()
+        proc = run_swarm("watch", "--endpoint", sim.endpoint, "--port", str(watch.port))
+        assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "--port" in proc.stderr
+        assert time.monotonic() - t0 < 15
+    finally:
+        rc, err = watch.stop()
+    assert rc == 0, err
+    proc = run_swarm("watch", "--endpoint", f"tcp/127.0.0.1:{free_tcp_port()}", "--timeout", "1",
+                     "--port", str(free_tcp_port()))
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "cannot open a Zenoh session" in proc.stderr
