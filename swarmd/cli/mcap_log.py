@@ -263,17 +263,18 @@ class SwarmRecording(SwarmLog):
     """A SwarmLog written to an MCAP file; close() (or the with-block) finishes the file."""
 
     def __init__(self, path: str | Path, *, epoch_s: float = 0.0, allow_overwrite: bool = False,
-                 max_robots: int = 4096):
+                 max_robots: int = 4096, field: str = "--out"):
+        """`field` names the option the path came from in error messages (e.g. "--mcap")."""
         super().__init__(foxglove.Context(), epoch_s=epoch_s, max_robots=max_robots)
         self.path = Path(path)
-        if self.path.exists() and not allow_overwrite:
-            raise ConfigError("--out", str(path), "exists already (give another name, or --force)")
         if self.path.is_dir():
-            raise ConfigError("--out", str(path), "is a directory")
+            raise ConfigError(field, str(path), "is a directory")
+        if self.path.exists() and not allow_overwrite:
+            raise ConfigError(field, str(path), "exists already (give another name, or --force)")
         try:
             self._writer = foxglove.open_mcap(str(self.path), allow_overwrite=allow_overwrite, context=self.ctx)
         except Exception as exc:  # FoxgloveError: no such directory, permission denied
-            raise ConfigError("--out", str(path), f"cannot write an MCAP file there ({exc})") from None
+            raise ConfigError(field, str(path), f"cannot write an MCAP file there ({exc})") from None
 
     def close(self) -> None:
         with self._lock:
