@@ -242,8 +242,8 @@ class SwarmLog:
         `events` not logged yet (an append-only list such as SimServer.events)."""
         t = float(world.t)
         scene = {}
-        for r in world.robot_ids:
-            obs = world.observe(r)
+        every = world.observe_all() if hasattr(world, "observe_all") else {r: world.observe(r) for r in world.robot_ids}
+        for r, obs in every.items():
             self.log_observation(r, obs, t)
             scene[r] = {"pose": obs.pose, "wind": obs.wind, "detection": obs.detection, "gas": obs.gas}
         if scene:

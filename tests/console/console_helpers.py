@@ -25,7 +25,7 @@ class LiveSim:
 
     def __init__(self, n: int = 3, tick_hz: float = 25.0, swarm_id: str | None = None, seed: int = 1,
                  upwind: bool = False):
-        from sim.launcher import SimSwarm
+        from sim.processes import SimSwarm
 
         self.swarm = SimSwarm(n, {"wind": {"speed_mps": 1.0}}, seed=seed, swarm_id=swarm_id)
         self.tick_hz = tick_hz
@@ -48,7 +48,7 @@ class LiveSim:
         return self.swarm.robot_ids
 
     def __enter__(self) -> "LiveSim":
-        from sim.launcher import TrialSetup
+        from sim.trial import TrialSetup
 
         self.swarm.start()
         period = 1.0 / self.tick_hz

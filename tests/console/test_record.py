@@ -153,7 +153,8 @@ def test_swarm_record_writes_what_was_published(tmp_path):
 
 def test_the_sim_writer_api_agrees_with_the_run_trajectory(tmp_path):
     """What `swarm sim --mcap` does: the writer called per tick of a lockstep run of real agents."""
-    from sim.launcher import SimSwarm, TrialSetup
+    from sim.processes import SimSwarm
+    from sim.trial import TrialSetup
 
     path = tmp_path / "sim.mcap"
     epoch = 1_800_000_000.0
