@@ -149,14 +149,9 @@ def _dump(v, indent: str = "") -> str:
 
 # ---------------------------------------------------------------- credentials
 def read_credentials(path: Path) -> dict[str, str]:
-    try:
-        if path.stat().st_size > 1 << 20:
-            raise ConfigError("--credentials", str(path), "larger than 1 MiB: not a credentials file")
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError("--credentials", str(path), f"cannot read ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise ConfigError("--credentials", str(path), "not UTF-8 text") from None
+    from swarmd.files import read_text
+
+    text = read_text(path, "--credentials")
     users: dict[str, str] = {}
     for n, line in enumerate(text.splitlines(), 1):
         if not line.strip() or line.lstrip().startswith("#"):

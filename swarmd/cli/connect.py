@@ -26,7 +26,7 @@ from pydantic import ValidationError
 
 from swarmd import keys
 from swarmd.errors import ConfigError
-from swarmd.zenoh_config import ZenohSettings, parser_message, to_zenoh_config
+from swarmd.zenoh_config import ZenohSettings, to_zenoh_config
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_TIMEOUT_S = 3.0

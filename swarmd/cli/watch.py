@@ -213,17 +213,9 @@ def _is_loopback(host: str) -> bool:
 
 def read_token(path: str | None) -> str | None:
     if path:
-        try:
-            with open(path, "rb") as f:
-                raw = f.read(4097)
-        except OSError as exc:
-            raise ConfigError("--token-file", path, f"cannot read ({exc.strerror})") from None
-        if len(raw) > 4096:
-            raise ConfigError("--token-file", path, "larger than 4 KiB: not a token file")
-        try:
-            lines = raw.decode().splitlines()
-        except UnicodeDecodeError:
-            raise ConfigError("--token-file", path, "not UTF-8 text") from None
+        from swarmd.files import KIB, read_text
+
+        lines = read_text(path, "--token-file", limit=4 * KIB).splitlines()
         token = lines[0].strip() if lines else ""
         if len(token) < 16:
             raise ConfigError("--token-file", path, "the token (first line) must be at least 16 characters")

@@ -172,3 +172,14 @@ def test_ls_sees_hundreds_of_robots(tmp_path):
     finally:
         holder.close()
         router.close()
+
+
+@pytest.mark.parametrize("args, field", [
+    (["--zenoh-config", "/nonexistent/client.json5"], "--zenoh-config"),
+    (["--user", "observer", "--password-file", "/nonexistent/pw"], "--password-file"),
+    (["--user", "observer", "--password-file", "/dev/zero"], "--password-file"),
+    (["--user", "observer"], "--user/--password-file"),
+])
+def test_bad_connection_files_are_one_line(args, field):
+    proc = run_swarm("ls", *args)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and proc.stderr.startswith(f"swarm ls: error: {field}")
