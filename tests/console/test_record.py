@@ -80,7 +80,15 @@ def test_swarm_record_writes_what_was_published(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert "recording swarm rec (2 robots)" in proc.stderr.readline()
-        time.sleep(0.5)  # its subscriptions reach the router
+        # wait until the recorder's subscriptions have reached every publisher (a busy machine is slow)
+        for r, s in robots.items():
+            for key in (keys.state("rec", r), keys.event("rec", r), keys.status("rec", r), keys.wind("rec")):
+                pub = s.declare_publisher(key)
+                deadline = time.monotonic() + 15
+                while not pub.matching_status.matching and time.monotonic() < deadline:
+                    time.sleep(0.02)
+                assert pub.matching_status.matching, key
+                pub.undeclare()
         K = 20
         published: dict[str, list[dict]] = {r: [] for r in robots}
         t_first = time.time_ns()
