@@ -63,6 +63,10 @@ def add_sim_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--devices", choices=["sim", "emulated"], default="sim",
                    help="sim: the lockstep sim driver (default); emulated: real-time world behind emulated "
                         "Roomba/URG/gas devices on pseudo-terminals, driven through the real hardware drivers")
+    p.add_argument("--agents-per-process", default="auto",
+                   help="processes engine: agents sharing one process (default auto: two processes per core)")
+    p.add_argument("--mcap", default=None, metavar="FILE",
+                   help="also record the run in MCAP (Foxglove schemas: poses, scans, gas, wind, events)")
     p.add_argument("--no-gif", action="store_true", help="skip the animation")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -144,6 +148,8 @@ def _check_engine_options(args) -> None:
         if args.devices != "sim":
             raise ConfigError("--devices", args.devices, "the batch engine simulates the robots' bodies itself; "
                               "emulated devices need --engine processes")
+        if getattr(args, "agents_per_process", "auto") not in (None, "auto"):
+            raise ConfigError("--agents-per-process", args.agents_per_process, "only the processes engine runs agents")
         for flag, value in (("--endpoint", args.endpoint), ("--swarm", args.swarm)):
             if value is not None:
                 raise ConfigError(flag, value, "the batch engine uses no Zenoh; it needs --engine processes")
@@ -151,14 +157,27 @@ def _check_engine_options(args) -> None:
             raise ConfigError("--realtime", True, "pacing to the wall clock needs --engine processes")
 
 
+def agents_per_process_arg(text) -> int | str:
+    if text in (None, "auto"):
+        return "auto"
+    try:
+        n = int(text)
+    except (TypeError, ValueError):
+        n = 0
+    if n < 1:
+        raise ConfigError("--agents-per-process", text, "must be an integer >= 1 or auto")
+    return n
+
+
 def make_engine(args, world: dict, workdir: Path):
     """The engine a `swarm sim` run asked for (not started)."""
     if args.engine == "batch":
         from sim.batch import BatchEngine
 
-        return BatchEngine(args.robots, world, law=args.law)
+        # a recording keeps the laser's full range (the batch engine's ray cut is for the brain only)
+        return BatchEngine(args.robots, world, law=args.law, laser_reach=not getattr(args, "mcap", None))
     kw = dict(law=args.law, seed=args.seed, endpoint=args.endpoint, swarm_id=args.swarm, workdir=workdir,
-              quiet=args.quiet)
+              quiet=args.quiet, agents_per_process=agents_per_process_arg(getattr(args, "agents_per_process", "auto")))
     if args.devices == "emulated":
         from sim.emulated import EmulatedSwarm
 
@@ -175,7 +194,8 @@ def output_strides(n_robots: int, seconds: float, dt: float = 0.1) -> dict:
     ticks = max(1, int(round(seconds / dt)))
     traj = max(1, math.ceil(n_robots * ticks / 2_000_000))
     frame = max(20, math.ceil(ticks / 150))
-    return {"trajectory": traj, "frame": frame, "gif": n_robots <= 2000}
+    record = max(1, math.ceil(n_robots / 100))  # MCAP: every tick up to 100 robots
+    return {"trajectory": traj, "frame": frame, "gif": n_robots <= 2000, "record": record}
 
 
 def run_sim(args) -> dict:
@@ -197,6 +217,11 @@ def run_sim(args) -> dict:
 
     t0 = time.monotonic()
     engine = make_engine(args, world, out)
+    recording = None
+    if getattr(args, "mcap", None):
+        from swarmd.cli.mcap_log import SwarmRecording
+
+        recording = SwarmRecording(args.mcap, epoch_s=time.time(), allow_overwrite=True, field="--mcap")
     wind = float(world["wind"]["speed_mps"])
     strides = output_strides(args.robots, args.seconds)
     if args.engine == "processes":
@@ -217,6 +242,9 @@ def run_sim(args) -> dict:
         wall0 = time.monotonic()
 
         def on_tick(w):
+            if recording is not None and (w.tick % strides["record"] == 0 or w.tick == 1):
+                server = getattr(engine, "server", None)
+                recording.log_world(w, events=server.events if server is not None else None)
             bar.n = round(w.t, 1)
             if w.tick % 10 == 0:
                 bar.refresh()
@@ -235,7 +263,11 @@ def run_sim(args) -> dict:
 
         setup = TrialSetup(seed=args.seed, formation=args.formation, d1_m=args.d1, upwind=args.upwind,
                            seconds=args.seconds, trajectory_stride=strides["trajectory"])
-        outcome = engine.run_trial(setup, progress=on_tick)
+        try:
+            outcome = engine.run_trial(setup, progress=on_tick)
+        finally:
+            if recording is not None:
+                recording.close()
         bar.n = round(outcome["sim_seconds"], 1)
         bar.close()
     w = outcome["world"]
@@ -248,6 +280,7 @@ def run_sim(args) -> dict:
     summary["swarm_id"] = engine.swarm_id
     summary["plume"] = world["plume"].get("model")
     summary["trajectory_stride"] = strides["trajectory"]
+    summary["mcap"] = str(args.mcap) if getattr(args, "mcap", None) else None
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     output.plot_formation_error(out / "formation_error.png", outcome["formation_error_series"],
                                 outcome["time_to_formation_s"], outcome["formation_metric_label"])
@@ -287,6 +320,8 @@ def _print_summary(s: dict, out: str) -> None:
     print(f"  collisions {s['collisions']}, dropped messages {s['dropped_messages']}, "
           f"{s['ticks']} ticks in {s['wall_seconds']:.1f} s wall")
     print(f"  outputs in {out}/: summary.json trajectory.csv events.jsonl snapshot_*.png formation_error.png run.gif")
+    if s.get("mcap"):
+        print(f"  recording: {s['mcap']} (MCAP, opens in Foxglove)")
 
 
 def cmd_sim(args) -> int:
