@@ -93,16 +93,23 @@ def _brute_discs(origin, angles, centres, radius):
 
 @pytest.mark.parametrize("fov", [URG_FOV_RAD, 2 * math.pi])
 def test_windowed_disc_cast_equals_brute_force(fov):
-    from sim.arena import cast_discs
+    """sim.raycast.cast_discs for many robots at once: each robot's beams against every other disc."""
+    from sim.raycast import cast_discs
+    from sim.sensors import beam_angles
 
     rng = np.random.default_rng(0)
-    for _ in range(50):
-        heading = rng.uniform(-10, 10)
-        angles = heading + np.linspace(-fov / 2, fov / 2, 683)
-        centres = rng.uniform(-3, 3, (20, 2))
-        centres = centres[np.hypot(*centres.T) > 0.2]
-        got = cast_discs(np.zeros(2), angles, centres, 0.1)
-        np.testing.assert_allclose(got, _brute_discs(np.zeros(2), angles, centres, 0.1), rtol=1e-12)
+    angles = beam_angles(683, fov)[0]
+    origins = rng.uniform(-3, 3, (40, 2))
+    headings = rng.uniform(-10, 10, 40)
+    owner, target = np.nonzero(~np.eye(40, dtype=bool))
+    far = np.hypot(*(origins[target] - origins[owner]).T) > 0.25  # no robot inside another
+    owner, target = owner[far], target[far]
+    out = np.full((40, len(angles)), np.inf)
+    cast_discs(origins, headings, angles, origins, owner, target, 0.1, 100.0, out)
+    for i in range(40):
+        others = origins[target[owner == i]]
+        want = _brute_discs(origins[i], headings[i] + angles, others, 0.1)
+        np.testing.assert_allclose(out[i], want, rtol=1e-12)
 
 
 def _brute_segments(origin, angles, segs, max_range):
@@ -119,17 +126,20 @@ def _brute_segments(origin, angles, segs, max_range):
 
 @pytest.mark.parametrize("fov", [URG_FOV_RAD, 2 * math.pi])
 def test_windowed_segment_cast_equals_brute_force(fov):
+    """sim.raycast.cast_segments for 60 robots at once against walls and polygons."""
     from sim.arena import Arena
+    from sim.raycast import cast_segments
+    from sim.sensors import beam_angles
 
     rng = np.random.default_rng(1)
     polys = [rng.uniform(1, 9, 2) + rng.uniform(-0.8, 0.8, (5, 2)) for _ in range(8)]
     arena = Arena(10.0, 10.0, polys)
-    misses = 0
-    for _ in range(60):
-        origin = rng.uniform(0.5, 9.5, 2)
-        angles = rng.uniform(-10, 10) + np.linspace(-fov / 2, fov / 2, 683)
-        got = arena.cast(origin, angles, 5.6)
-        want = _brute_segments(origin, angles, arena.segments, 5.6)
-        np.testing.assert_allclose(got, want, rtol=1e-9)
-        misses += np.isinf(got).sum()
-    assert misses > 0  # some beams did reach beyond 5.6 m
+    angles = beam_angles(683, fov)[0]
+    origins = rng.uniform(0.5, 9.5, (60, 2))
+    headings = rng.uniform(-10, 10, 60)
+    out = np.full((60, len(angles)), np.inf)
+    cast_segments(arena.segments, origins, headings, angles, 5.6, out)
+    for i in range(60):
+        want = _brute_segments(origins[i], headings[i] + angles, arena.segments, 5.6)
+        np.testing.assert_allclose(out[i], want, rtol=1e-9)
+    assert np.isinf(out).sum() > 0  # some beams did reach beyond 5.6 m
