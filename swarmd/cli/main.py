@@ -11,11 +11,11 @@ import argparse
 import os
 import sys
 
-from swarmd.cli import acl, certs, ls, probe, record, router, science, sim, trials, watch
+from swarmd.cli import acl, certs, feed, ls, probe, record, router, science, sim, steer, trials, watch
 from swarmd.errors import ConfigError, SwarmdError
 
 # Subcommand modules, in the order they appear in --help.
-COMMAND_MODULES = (sim, science, trials, ls, watch, record, probe, router, certs, acl)
+COMMAND_MODULES = (sim, science, trials, ls, watch, record, steer, feed, probe, router, certs, acl)
 
 
 class _Parser(argparse.ArgumentParser):
