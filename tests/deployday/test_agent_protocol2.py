@@ -103,6 +103,7 @@ def test_control_is_acknowledged_applied_once_and_refusals_say_why(beating):
     st, cmd = beating, beating.commander
     out = cmd.control("estop", timeout_s=3)
     assert out.ok and out.targets == ["r1", "r2"], out.lines()
+    print(f"measure[estop]: acknowledged by both robots {1000 * max(out.latency_s.values()):.1f} ms after it was sent")
     wait_for(lambda: st.still("r1") and st.still("r2"), 0.2, step=0.005, what="wheels stopped")  # pty latency
     # re-sending the same id: acknowledged every time, applied once
     payload = pack("control", {"cmd": "estop", "t": time.time(), "params": {}, "id": out.id})
