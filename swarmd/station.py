@@ -146,22 +146,6 @@ class Commander:
         with self._cond:
             return set(self._alive)
 
-    def check_robots(self, wanted, flag: str = "--robot", wait_s: float = 2.0) -> list[str]:
-        """The wanted robots if all are alive (waiting up to wait_s for their tokens); else a
-        ConfigError naming the first unknown one."""
-        for r in wanted:
-            keys.check_id(flag, r)
-        deadline = time.monotonic() + wait_s
-        live = self.robots()
-        while not set(wanted) <= set(live) and time.monotonic() < deadline:
-            time.sleep(0.1)
-            live = self.robots()
-        for r in wanted:
-            if r not in live:
-                have = ", ".join(live) if live else "none"
-                raise ConfigError(flag, r, f"no such robot alive in swarm {self.swarm!r} (alive: {have})")
-        return list(wanted)
-
     # ------------------------------------------------------------ sending
     def _pub(self, key: str):
         pub = self._pubs.get(key)

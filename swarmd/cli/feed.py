@@ -15,8 +15,11 @@ the robots acknowledge; it exits 1 naming any robot that did not acknowledge or 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import signal
 import sys
+import threading
 import time
 import tomllib
 from pathlib import Path
@@ -24,7 +27,7 @@ from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from swarmd.cli.args import positive_float
-from swarmd.cli.busargs import add_bus_arguments, open_bus, stop_on_signals
+from swarmd.cli.connect import add_connection_arguments, find_swarm, open_console_session
 from swarmd.errors import ConfigError, config_error
 from swarmd.keys import check_id
 
@@ -62,7 +65,7 @@ def _add_heartbeat_options(p) -> None:
 def register(subparsers) -> None:
     w = subparsers.add_parser("wind", help="publish the swarm's wind (fixed, or from an anemometer) and the heartbeat",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_bus_arguments(w)
+    add_connection_arguments(w)
     w.add_argument("--speed", type=_speed, default=None, help="fixed wind speed, m/s (>= 0)")
     w.add_argument("--dir", type=_number("--dir"), default=0.0,
                    help="fixed wind direction: where the air moves to, rad CCW from +x (default 0)")
@@ -77,26 +80,49 @@ def register(subparsers) -> None:
 
     h = subparsers.add_parser("heartbeat", help="publish the dead-man heartbeat the robots must hear to move",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_bus_arguments(h)
+    add_connection_arguments(h)
     _add_heartbeat_options(h)
     h.set_defaults(func=run_heartbeat)
 
     p = subparsers.add_parser("pose", help="send pose fixes (one robot, or a file for the swarm); acknowledged",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_bus_arguments(p)
+    add_connection_arguments(p)
     p.add_argument("--robot", default=None, metavar="R", help="the robot (then X Y THETA)")
     p.add_argument("pose", nargs="*", type=_number("pose"), metavar="X Y THETA",
                    help="with --robot: x (m), y (m), theta (rad)")
     p.add_argument("--file", default=None, help="TOML with [poses] robot = [x, y, theta] (and an optional [arena])")
     p.add_argument("--arena", nargs=2, type=positive_float("--arena"), default=None, metavar=("WIDTH", "HEIGHT"),
                    help="every pose must lie in [0, WIDTH] x [0, HEIGHT] m")
-    p.add_argument("--timeout", type=positive_float("--timeout"), default=3.0,
-                   help="seconds to wait for the acknowledgements (default 3)")
     p.add_argument("--json", action="store_true", help="print the outcome as one JSON document")
     p.set_defaults(func=run_pose, command_name="pose")
 
 
 # ----------------------------------------------------------------- long-running publishers
+
+@contextlib.contextmanager
+def stop_on_signals():
+    """An event set by SIGINT or SIGTERM while the block runs (the publishers end cleanly, exit
+    0); the previous handlers come back afterwards."""
+    ev = threading.Event()
+    old = {sig: signal.signal(sig, lambda *_: ev.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield ev
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def _publisher_session(args):
+    """The session and swarm of `swarm wind` / `swarm heartbeat`: with --swarm, that swarm even
+    before any robot is up (a wind station starts first); without, the only swarm found."""
+    session = open_console_session(args)
+    if args.swarm is None:
+        try:
+            args.swarm, _ = find_swarm(session, args)
+        except BaseException:
+            session.close()
+            raise
+    return session
 
 def _run_until(args, stop, tick=None) -> None:
     end = None if args.seconds is None else time.monotonic() + args.seconds
@@ -118,7 +144,7 @@ def _heartbeat(args, session, role: str):
 
 
 def run_heartbeat(args) -> int:
-    session = open_bus(args)
+    session = _publisher_session(args)
     hb = None
     try:
         with stop_on_signals() as stop:
@@ -164,7 +190,7 @@ def run_wind(args) -> int:
     session = None
     sender = hb = None
     try:
-        session = open_bus(args)
+        session = _publisher_session(args)
 
         def gap(why: str) -> None:
             if why:
@@ -256,10 +282,10 @@ def run_pose(args) -> int:
 
     poses, arena, origin = poses_from_args(args)
     check_in_arena(poses, arena, origin)
-    session = open_bus(args)
+    session = open_console_session(args)
     try:
+        args.swarm, _live = find_swarm(session, args, sorted(poses))  # an unknown robot: one line
         commander = Commander(session, args.swarm, source=default_source("pose"))
-        commander.check_robots(sorted(poses), "--robot" if args.robot else "poses")
         outcome = commander.pose_fixes(poses, timeout_s=args.timeout)
         commander.close()
     finally:

@@ -1,13 +1,14 @@
 """`swarm estop`, `swarm start`, `swarm stop`, `swarm params`: acknowledged commands to a live swarm.
 
-    swarm estop  [--robot R ...] [--timeout 5]   wheels stop at once (latched until `swarm start`)
+    swarm estop  [--robot R ...] [--timeout S]   wheels stop at once (latched until `swarm start`)
     swarm start  [--robot R ...]                  move (releases an e-stop)
     swarm stop   [--robot R ...]                  hold still
     swarm params [--robot R ...] [--d1 M|law] [--formation line|hyperball] [--upwind on|off] [--set K=V ...]
 
 Each sends its command with an id, re-sends it to every robot that has not acknowledged until
-all have or --timeout passes, prints one line per robot and exits 0 only when every robot
-acknowledged and none refused (1 otherwise, naming them). Without --robot the command goes to
+all have or --timeout passes (the console's one timeout: for the router, and for the robots),
+prints one line per robot and exits 0 only when every robot acknowledged and none refused (1
+otherwise, naming them). The connection options are the console's (swarmd/cli/connect.py). Without --robot the command goes to
 every robot holding a liveliness token; an e-stop also reaches robots that appear while it is
 being sent, and the heartbeat this command publishes meanwhile carries it (robots whose link comes
 back after the command ended learn it from the heartbeat of the supervisor or `swarm wind`).
@@ -21,10 +22,9 @@ import math
 import sys
 
 from swarmd.cli.args import positive_float
-from swarmd.cli.busargs import add_bus_arguments, open_bus
+from swarmd.cli.connect import add_connection_arguments, find_swarm, open_console_session
 from swarmd.errors import ConfigError
 
-DEFAULT_TIMEOUT_S = {"estop": 5.0, "start": 3.0, "stop": 3.0, "params": 3.0}
 RESEND_S = {"estop": 0.1}
 
 
@@ -57,11 +57,9 @@ def register(subparsers) -> None:
     for cmd, text in helps.items():
         p = subparsers.add_parser(cmd, help=text, description=__doc__,
                                   formatter_class=argparse.RawDescriptionHelpFormatter)
-        add_bus_arguments(p)
+        add_connection_arguments(p)
         p.add_argument("--robot", action="append", default=None, metavar="R",
                        help="only this robot (repeat for more; default: every live robot)")
-        p.add_argument("--timeout", type=positive_float("--timeout"), default=DEFAULT_TIMEOUT_S[cmd],
-                       help=f"seconds to wait for the acknowledgements (default {DEFAULT_TIMEOUT_S[cmd]:g})")
         p.add_argument("--json", action="store_true", help="print the outcome as one JSON document")
         if cmd == "params":
             p.add_argument("--d1", type=_d1, default=argparse.SUPPRESS, metavar="M|law",
@@ -92,11 +90,12 @@ def run(args) -> int:
 
     cmd = args.command_name
     params = params_from_args(args) if cmd == "params" else {}
-    session = open_bus(args)
+    session = open_console_session(args)
     latch: list = []
     try:
+        args.swarm, _live = find_swarm(session, args, args.robot)  # unknown swarm or robot: one line
         commander = Commander(session, args.swarm, source=default_source("console"))
-        robots = commander.check_robots(args.robot) if args.robot else None
+        robots = list(args.robot) if args.robot else None
         cid = new_id(cmd)
 
         def carry_on_heartbeat():

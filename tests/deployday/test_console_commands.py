@@ -84,7 +84,7 @@ def test_a_robot_that_does_not_acknowledge_is_named(lab, capsys):
 def test_bad_input_is_one_line_naming_it(lab, capsys, tmp_path):
     code, out, err = swarm(lab, capsys, "estop", "--robot", "nobody")
     assert code == 2 and not out
-    assert err == ["swarm estop: error: --robot='nobody': no such robot alive in swarm 'lab' (alive: r1, r2, r3)"]
+    assert err == ["swarm estop: error: --robot='nobody': not a live robot of swarm lab (live: r1, r2, r3)"]
     code, _, err = swarm(lab, capsys, "params")
     assert code == 2 and len(err) == 1 and "give at least one of --d1" in err[0]
     code, _, err = swarm(lab, capsys, "pose", "--robot", "r3", "20", "6", "0", "--arena", "12", "10")
@@ -92,12 +92,13 @@ def test_bad_input_is_one_line_naming_it(lab, capsys, tmp_path):
     poses = tmp_path / "poses.toml"
     poses.write_text("[poses]\nr1 = [6.0, 4.6, 1.57]\nr9 = [1.0, 1.0, 0.0]\n")
     code, _, err = swarm(lab, capsys, "pose", "--file", str(poses))
-    assert code == 2 and len(err) == 1 and err[0].startswith("swarm pose: error: poses='r9': no such robot alive")
+    assert code == 2 and len(err) == 1 and err[0].startswith("swarm pose: error: --robot='r9': not a live robot")
     poses.write_text("[poses]\nr1 = [6.0, 4.6, \"north\"]\n")
     code, _, err = swarm(lab, capsys, "pose", "--file", str(poses))
     assert code == 2 and len(err) == 1 and err[0].startswith("swarm pose: error: poses.r1[2]='north'")
     code, _, err = swarm(lab, capsys, "estop", "--swarm", "nosuchswarm", "--timeout", "0.5")
-    assert code == 2 and err[-1].startswith("swarm estop: error: --swarm='nosuchswarm': no robot holds a liveliness token")
+    assert code == 2 and err == [f"swarm estop: error: --swarm='nosuchswarm': no robot of this swarm is live on "
+                                 f"{lab.endpoint}; swarms seen there: lab"]
     with pytest.raises(SystemExit) as info:
         main(["wind", "--speed", "-1", *lab.bus_args()])
     assert info.value.code == 2
@@ -112,7 +113,8 @@ def test_bad_input_is_one_line_naming_it(lab, capsys, tmp_path):
     t0 = time.monotonic()
     code = main(["stop", "--zenoh-config", str(dead), "--swarm", SWARM])
     err = capsys.readouterr().err.splitlines()
-    assert code == 2 and len(err) == 1 and err[0].startswith(f"swarm stop: error: --zenoh-config='{dead}': cannot open")
+    assert code == 2 and len(err) == 1 and err[0].startswith("swarm stop: error: --zenoh-config=")
+    assert str(dead) in err[0] and "cannot open a Zenoh session" in err[0]
     assert time.monotonic() - t0 < 5
     code, _, err = swarm(lab, capsys, "heartbeat", "--source", "not valid", "--seconds", "1")
     assert code == 2 and err == ["swarm heartbeat: error: --source='not valid': must be 1-64 characters of [A-Za-z0-9_.:-]"]

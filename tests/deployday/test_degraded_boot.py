@@ -35,7 +35,7 @@ def test_a_missing_device_at_boot_leaves_the_agent_up_degraded_until_it_is_plugg
                     return
 
         threading.Thread(target=read_notes, daemon=True).start()
-        assert "r1" in cmd.check_robots(["r1"], wait_s=5)  # its token is on the bus
+        wait_for(lambda: "r1" in cmd.robots(), 5, what="r1's liveliness token")  # it is on the bus
         st_ = wait_for(lambda: (s := st.listener.status.get("r1")) and any("urg" in f for f in s["faults"]) and s, 10,
                        what="the laser's fault in status")
         assert not st_["moving_allowed"] and st_["drivers"]["urg"].startswith("missing: no such device")
