@@ -93,8 +93,9 @@ class WindConfig(_M):
 
 
 class PoseConfig(_M):
-    source: Literal["odometry", "zenoh"] = "odometry"
-    initial: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    source: Literal["odometry", "zenoh"] = "odometry"  # both take pose fixes (drivers/pose.py)
+    #: None: the robot waits for a pose fix (swarm pose, the supervisor) before it moves
+    initial: tuple[float, float, float] | None = None
 
 
 class HardwareConfig(_M):
@@ -182,8 +183,7 @@ class HardwareDriver(Driver):
             self.wind = SerialAnemometer(w.port, w.baud, w.stale_after_s)
         else:
             self.wind = ZenohWind(zenoh_session, swarm_id, w.stale_after_s)
-        self.pose = PoseEstimator(c.pose.initial, zenoh_session, swarm_id, robot_id,
-                                  use_fix=c.pose.source == "zenoh")
+        self.pose = PoseEstimator(c.pose.initial, c.pose.source)
         self.period = 1.0 / c.rate_hz
         self._next = None
         self._opened: list = []
@@ -230,6 +230,7 @@ class HardwareDriver(Driver):
         if self.gas is not None:
             out += self.gas.faults(now)
         out += self.wind.faults(now)
+        out += self.pose.faults(now)
         return tuple(dict.fromkeys(out))
 
     def health(self) -> dict:
@@ -245,7 +246,7 @@ class HardwareDriver(Driver):
         battery = self.base.battery() or None
         if battery is not None:
             battery["age_s"] = round(self.base.age(now), 3)
-        return {"devices": devices, "errors": errors, "battery": battery, "pose_source": self.cfg.pose.source}
+        return {"devices": devices, "errors": errors, "battery": battery, "pose_source": self.pose.label}
 
     def observe(self, timeout: float) -> Observation:
         if self._next is None:
@@ -304,6 +305,11 @@ class HardwareDriver(Driver):
         except DriverFault:
             self.stop()
             raise
+
+    def apply_pose_fix(self, pose) -> None:
+        """The robot stands at `pose` (world frame): odometry restarts from it (the agent calls this
+        for each pose fix it receives)."""
+        self.pose.apply_fix(pose)
 
     def stop(self) -> None:
         self.base.stop()

@@ -11,6 +11,7 @@ runs one fixed-duration run per swarm (`swarm sim --devices emulated --seconds S
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -83,6 +84,9 @@ class EmulatedSwarm(SimSwarm):
             if progress is not None:
                 progress(w)
 
+        from swarmd.heartbeat import HeartbeatSender  # the hardware drivers' agents need a heartbeat to move
+
+        heartbeat = HeartbeatSender(self.session, self.swarm_id, source=f"sim-{os.getpid()}").start()
         loop = RealtimeLoop(world, ems, self.session, self.swarm_id, on_step=on_step).start()
         try:
             while not rec.finished(world.t) and not self._closing.is_set():
@@ -91,4 +95,5 @@ class EmulatedSwarm(SimSwarm):
                 time.sleep(0.05)
         finally:
             loop.stop()
+            heartbeat.stop()
         return self._outcome(rec, world, cfg, None, wall0, f"{self.swarm_id}-1", late_ticks=loop.overruns)

@@ -10,7 +10,15 @@ Safety, whatever the driver (each is an event on Zenoh and a log line):
 * e-stop on the control key stops them from the Zenoh callback itself, without waiting for the loop,
   and latches until an explicit "start";
 * losing every peer holds position until one is back;
+* with a heartbeat timeout (hardware default 1 s), no fresh heartbeat within it stops them
+  (fault "heartbeat_lost"); a heartbeat carrying an e-stop this robot missed e-stops it;
+* a driver that fails to open leaves the agent up and visible but degraded: its token is
+  declared, the fault is in its status and events, the wheels stay stopped, the driver is
+  retried every driver_retry_s (docs/deploy.md, "Degraded boot");
+* a robot that does not know its pose (fault "no_pose_fix") neither moves nor publishes state;
 * SIGTERM (agent_main) stops the wheels before exit.
+Control messages and pose fixes that carry an `id` are acknowledged on robots/<me>/ack: applied
+once, acknowledged every time they arrive (docs/protocol.md#ack).
 Nothing received from the network can raise out of a callback: bad messages are counted by cause.
 """
 
@@ -22,6 +30,7 @@ import math
 import queue
 import threading
 import time
+from collections import Counter, OrderedDict
 
 import numpy as np
 
@@ -31,11 +40,53 @@ from swarmd.bus import open_session, publisher
 from swarmd.config import AgentConfig
 from swarmd.control import Controller, ControlParams
 from swarmd.errors import ConfigError
-from swarmd.messages import DropCounter, pack, receive_sample
+from swarmd.heartbeat import HeartbeatMonitor
+from swarmd.messages import FAULT_HEARTBEAT_LOST, FAULT_NO_POSE_FIX, DropCounter, pack, receive_sample
 from swarmd.peers import PeerTable
 from swarmd.sdnotify import WatchdogFeeder, notify
 
 log = logging.getLogger("swarmd.agent")
+
+#: at most one clock_skew event per message kind this often (s); every message is counted
+CLOCK_SKEW_EVENT_EVERY_S = 60.0
+#: battery fields a base may report in Observation.extra (drivers/roomba/base.py battery())
+_BATTERY_FIELDS = ("voltage_v", "current_a", "charge_mah", "capacity_mah", "charging_state")
+
+
+class AckLedger:
+    """Control and pose-fix ids this agent has seen: pending (queued) or done (with its ack).
+    Bounded; the oldest are forgotten first. Thread-safe (Zenoh callbacks and the loop)."""
+
+    def __init__(self, size: int = 1024):
+        self._size = size
+        self._lock = threading.Lock()
+        self._ids: OrderedDict[str, dict | None] = OrderedDict()
+
+    def state(self, cid: str) -> tuple[str | None, dict | None]:
+        """("done", ack), ("pending", None) or (None, None) for an unknown id."""
+        with self._lock:
+            if cid not in self._ids:
+                return None, None
+            ack = self._ids[cid]
+            return ("pending", None) if ack is None else ("done", ack)
+
+    def pend(self, cid: str) -> None:
+        self._put(cid, None)
+
+    def finish(self, cid: str, ack: dict) -> dict:
+        self._put(cid, ack)
+        return ack
+
+    def forget(self, cid: str) -> None:
+        with self._lock:
+            self._ids.pop(cid, None)
+
+    def _put(self, cid: str, ack: dict | None) -> None:
+        with self._lock:
+            self._ids[cid] = ack
+            self._ids.move_to_end(cid)
+            while len(self._ids) > self._size:
+                self._ids.popitem(last=False)
 
 
 class Agent:
@@ -73,6 +124,21 @@ class Agent:
         self._stalled = False
         self.crashed = False
         self._watchdog_feeder = WatchdogFeeder()  # honours WATCHDOG_USEC / WATCHDOG_PID
+        # protocol 2: acknowledgements, heartbeat, degraded boot, clock checks, richer status
+        self.driver_kind = str(cfg.driver.get("kind"))
+        self.heartbeat_timeout_s = cfg.agent.heartbeat_timeout(self.driver_kind)
+        # Heartbeats are judged (stale, late, e-stop latch) even when not required for motion.
+        self.heartbeat = HeartbeatMonitor(self.heartbeat_timeout_s or 1.0)
+        self.ledger = AckLedger()
+        self._skew: Counter[str] = Counter()
+        self._skew_event_at: dict[str, float] = {}
+        self._skew_lock = threading.Lock()
+        self.driver_open = False
+        self._open_fault: tuple[str, str] | None = None  # (cause, detail) of the last failed open()
+        self._next_open = 0.0
+        self._last_wind_rx: float | None = None
+        self._last_extra: dict = {}
+        self._moving_allowed = False
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
@@ -84,19 +150,56 @@ class Agent:
         self._pub_state = publisher(s, keys.state(self.swarm, self.robot))
         self._pub_event = publisher(s, keys.event(self.swarm, self.robot))
         self._pub_status = publisher(s, keys.status(self.swarm, self.robot), drop=True)
+        self._pub_ack = publisher(s, keys.ack(self.swarm, self.robot), high=True)
         self._subs.append(s.declare_subscriber(keys.state_all(self.swarm), self._on_state))
         self._subs.append(s.declare_subscriber(keys.control(self.swarm), self._on_control))
         self._subs.append(s.declare_subscriber(keys.robot_control(self.swarm, self.robot), self._on_control))
         self._subs.append(
             s.liveliness().declare_subscriber(keys.liveliness_all(self.swarm), self._on_token, history=True)
         )
-        self.driver.open()
+        self._declare_protocol2_subscriptions(s)
+        self._open_driver()  # a failure leaves us up, degraded (never raises DriverFault)
         # The token goes last: whoever sees it may rely on our subscriptions being in place.
         self._token = s.liveliness().declare_token(keys.liveliness(self.swarm, self.robot))
         if not self.driver.lockstep:
             threading.Thread(target=self._watchdog, name="swarmd-watchdog", daemon=True).start()
-        self._notify("READY=1")
-        log.info("agent %s/%s up (driver %s)", self.swarm, self.robot, self.cfg.driver.get("kind"))
+        if self.driver_open:
+            self._notify("READY=1")
+            log.info("agent %s/%s up (driver %s)", self.swarm, self.robot, self.driver_kind)
+        else:
+            cause, detail = self._open_fault
+            self._notify(f"READY=1\nSTATUS=degraded: {cause}: {detail}"[:400])
+            log.warning("agent %s/%s up (driver %s) DEGRADED: %s: %s; wheels stopped, retrying every %g s",
+                        self.swarm, self.robot, self.driver_kind, cause, detail, self.settings.driver_retry_s)
+        self._publish_status(force=True)
+
+    def _declare_protocol2_subscriptions(self, s) -> None:
+        """Heartbeat, pose fixes and the wind (for its clock check and age in status)."""
+        self._subs.append(s.declare_subscriber(keys.heartbeat(self.swarm), self._on_heartbeat))
+        self._subs.append(s.declare_subscriber(keys.pose_fix(self.swarm, self.robot), self._on_pose_fix))
+        self._subs.append(s.declare_subscriber(keys.wind(self.swarm), self._on_wind))
+
+    def _open_driver(self) -> bool:
+        """Open the driver; on failure record the fault (event, status), keep the wheels stopped
+        and schedule a retry. Returns whether the driver is open."""
+        try:
+            self.driver.open()
+        except DriverFault as exc:
+            cause, detail = exc.cause, exc.detail or str(exc)
+        except Exception as exc:  # a device failing at start in a way its driver did not foresee
+            cause, detail = "open_failed", f"{type(exc).__name__}: {exc}"
+        else:
+            if self._open_fault is not None:
+                log.warning("driver opened after %s", self._open_fault[0])
+            self.driver_open, self._open_fault = True, None
+            return True
+        self.driver.stop()
+        if self._open_fault is None or self._open_fault[0] != cause:
+            log.error("driver open failed: %s: %s (retrying every %g s)", cause, detail, self.settings.driver_retry_s)
+        self._open_fault = (cause, str(detail)[:200])
+        self._next_open = time.monotonic() + self.settings.driver_retry_s
+        self._set_faults((cause,) + self._agent_faults(time.monotonic()))
+        return False
 
     def close(self) -> None:
         """Stop the wheels first, then say goodbye and release everything. Idempotent."""
@@ -149,16 +252,120 @@ class Agent:
         msg = receive_sample("control", sample, self.drops)
         if msg is None:
             return
+        self._check_clock("control", msg["t"])
+        cid = msg["id"]
+        if cid is not None:
+            seen, ack = self.ledger.state(cid)
+            if seen == "done":  # a re-send: applied once, acknowledged every time
+                self._send_ack(ack)
+                return
+            if seen == "pending":  # queued; its ack follows once it is applied
+                return
         if msg["cmd"] == "estop":
             # Act here, on the Zenoh thread: the loop may be blocked in observe() for a period.
-            self.estopped = True
-            if self.driver is not None:
-                self.driver.stop()
-            log.warning("E-STOP received")
+            self._estop_now("E-STOP received")
+            if cid is not None:
+                self._send_ack(self.ledger.finish(cid, self._ack_body(cid, "estop", True, "")))
+        elif cid is not None:
+            self.ledger.pend(cid)
         try:
             self._control_q.put_nowait(msg)
         except queue.Full:
             self.drops.add("control:queue_full")
+            if cid is not None and msg["cmd"] != "estop":
+                self.ledger.forget(cid)  # not applied: a re-send gets another chance
+
+    def _estop_now(self, why: str) -> None:
+        self.estopped = True
+        if self.driver is not None:
+            self.driver.stop()
+        log.warning("%s", why)
+
+    def _on_heartbeat(self, sample) -> None:
+        hb = receive_sample("heartbeat", sample, self.drops)
+        if hb is None:
+            return
+        self._check_clock("heartbeat", hb["t"], hb["source"])
+        verdict = self.heartbeat.offer(hb)
+        if verdict != "fresh":
+            self.drops.add(f"heartbeat:{verdict}")  # neither stops nor starts anyone
+            return
+        eid = hb["estop"]
+        if eid is not None and self.ledger.state(eid)[0] is None:
+            # An e-stop this robot never saw (its link was down when it went out): apply it now.
+            self._estop_now(f"E-STOP {eid} learnt from the heartbeat of {hb['source']}")
+            self._send_ack(self.ledger.finish(eid, self._ack_body(eid, "estop", True, f"via heartbeat of {hb['source']}")))
+            try:
+                self._control_q.put_nowait({"cmd": "estop", "trial": f"via heartbeat of {hb['source']}",
+                                            "params": {}, "id": eid})
+            except queue.Full:
+                self.drops.add("control:queue_full")
+
+    def _on_pose_fix(self, sample) -> None:
+        fix = receive_sample("pose_fix", sample, self.drops)
+        if fix is None:
+            return
+        self._check_clock("pose_fix", fix["t"], fix["source"] or "")
+        cid = fix["id"]
+        if cid is not None:
+            seen, ack = self.ledger.state(cid)
+            if seen == "done":
+                self._send_ack(ack)
+                return
+        apply = getattr(self.driver, "apply_pose_fix", None)
+        if apply is None:
+            ok, detail = False, f"driver kind {self.driver_kind!r} takes no pose fixes"
+        else:
+            try:
+                apply(fix["pose"])
+                ok, detail = True, ""
+            except (ConfigError, DriverFault) as exc:
+                ok, detail = False, str(exc)
+        if ok:
+            x, y, th = fix["pose"]
+            self.event("pose_fix", f"x={x:.3f} y={y:.3f} theta={th:.3f} from {fix['source'] or '?'}")
+        else:
+            self.drops.add("pose_fix:refused")
+        if cid is not None:
+            self._send_ack(self.ledger.finish(cid, self._ack_body(cid, "pose_fix", ok, detail)))
+
+    def _on_wind(self, sample) -> None:
+        msg = receive_sample("wind", sample, self.drops)
+        if msg is None:
+            return
+        self._check_clock("wind", msg["t"], msg["source"] or "")
+        self._last_wind_rx = time.monotonic()
+
+    def _check_clock(self, kind: str, t: float, source: str = "") -> None:
+        """Count (and report, at most once a minute per kind) a wall-clock `t` implausibly far
+        from ours. The message is still used: freshness never depends on synchronised clocks."""
+        limit = self.settings.clock_skew_max_s
+        if not limit or not t:  # off, or no timestamp given (t = 0)
+            return
+        off = t - time.time()
+        if abs(off) <= limit:
+            return
+        now = time.monotonic()
+        with self._skew_lock:
+            self._skew[kind] += 1
+            due = now - self._skew_event_at.get(kind, -math.inf) >= CLOCK_SKEW_EVENT_EVERY_S
+            if due:
+                self._skew_event_at[kind] = now
+        if due:
+            self.event("clock_skew", f"{kind} from {source or '?'}: its t is {off:+.1f} s from this robot's clock "
+                                     f"(limit {limit:g} s; is chrony running?)")
+
+    def _ack_body(self, cid: str, cmd: str, ok: bool, detail: str) -> dict:
+        return {"robot": self.robot, "t": time.time(), "id": cid, "cmd": cmd, "ok": bool(ok),
+                "detail": str(detail)[:256]}
+
+    def _send_ack(self, body: dict) -> None:
+        if self.session is None:
+            return
+        try:
+            self._pub_ack.put(pack("ack", dict(body, t=time.time())))
+        except Exception:
+            self.drops.add("ack:send_failed")
 
     # ------------------------------------------------------------------ outputs
     def event(self, kind: str, detail: str = "", t: float | None = None) -> None:
@@ -192,13 +399,82 @@ class Agent:
         if not force and now - self._last_status < 1.0:
             return
         self._last_status = now
-        drops = self.drops.snapshot()
-        body = {"robot": self.robot, "t": float(self._last_t or 0.0), "running": bool(self.running),
-                "estop": bool(self.estopped), "overruns": self.overruns, "loops": self._loops, "drops": drops}
         try:
-            self._pub_status.put(pack("status", body))
+            self._pub_status.put(pack("status", self.status_body(now)))
         except Exception:
             pass
+
+    def status_body(self, now: float | None = None) -> dict:
+        """The status message (docs/protocol.md#status)."""
+        now = time.monotonic() if now is None else now
+        health = self._health()
+        with self._skew_lock:
+            skew = dict(self._skew)
+        return {
+            "robot": self.robot, "t": float(self._last_t or 0.0), "running": bool(self.running),
+            "estop": bool(self.estopped), "overruns": self.overruns, "loops": self._loops,
+            "drops": self.drops.snapshot(), "wall_t": time.time(), "faults": list(self._faults)[:32],
+            "moving_allowed": bool(self._moving_allowed), "battery": self._battery(health),
+            "drivers": self._driver_states(health), "pose_source": self._pose_source(health),
+            "last_heartbeat_age_s": self.heartbeat.age(now),
+            "last_wind_age_s": None if self._last_wind_rx is None else now - self._last_wind_rx,
+            "clock_skew": skew,
+        }
+
+    def _health(self) -> dict:
+        """driver.health() when the driver has one (HardwareDriver), else {}; never raises."""
+        fn = getattr(self.driver, "health", None)
+        if not callable(fn):
+            return {}
+        try:
+            h = fn()
+        except Exception:
+            return {}
+        return h if isinstance(h, dict) else {}
+
+    def _battery(self, health: dict) -> dict | None:
+        b = health.get("battery") if "battery" in health else {k: self._last_extra[k] for k in _BATTERY_FIELDS
+                                                               if k in self._last_extra}
+        if not isinstance(b, dict) or not b:
+            return None
+        out = {}
+        for k, v in list(b.items())[:15]:
+            if isinstance(v, bool) or not isinstance(v, (int, float, str)) or (isinstance(v, float) and not math.isfinite(v)):
+                continue
+            out[str(k)[:32]] = v if not isinstance(v, str) else v[:64]
+        cap, charge = out.get("capacity_mah"), out.get("charge_mah")
+        if "percent" not in out and isinstance(cap, (int, float)) and isinstance(charge, (int, float)) and cap > 0:
+            out["percent"] = round(100.0 * charge / cap, 1)
+        return out
+
+    def _driver_states(self, health: dict) -> dict[str, str]:
+        """Device -> state: from driver.health() when it reports devices, else read off the
+        faults named "<state>:<device>" (serial:roomba, stale:urg...) and a failed open()."""
+        out: dict[str, str] = {}
+        devices = health.get("devices")
+        if isinstance(devices, dict) and devices:
+            for name, st in list(devices.items())[:16]:
+                if isinstance(st, dict):
+                    st = st.get("state", st.get("status", "?"))
+                out[str(name)[:64]] = str(st)[:128]
+            return out
+        for f in self._faults:
+            state, sep, dev = f.partition(":")
+            if sep and dev and state in ("serial", "stale", "missing"):
+                out[dev[:64]] = state
+        if self._open_fault is not None:
+            cause, detail = self._open_fault
+            dev = cause.partition(":")[2] or "driver"
+            out[dev[:64]] = f"open failed: {detail}"[:128]
+        return out
+
+    def _pose_source(self, health: dict) -> str:
+        if isinstance(health.get("pose_source"), str):
+            return health["pose_source"][:64]
+        if self.driver is not None and self.driver.lockstep:
+            return "sim"
+        label = getattr(getattr(self.driver, "pose", None), "label", None)
+        return label[:64] if isinstance(label, str) else ""
 
     @staticmethod
     def _notify(state: str) -> None:
@@ -206,36 +482,57 @@ class Agent:
 
     # ------------------------------------------------------------------ control messages
     def _apply_control(self) -> None:
+        applied = False
         while True:
             try:
                 msg = self._control_q.get_nowait()
             except queue.Empty:
+                if applied:
+                    self._publish_status(force=True)
                 return
+            applied = True
             cmd, trial = msg["cmd"], msg.get("trial") or ""
+            ok, detail = True, ""
             if cmd == "estop":
                 self.event("estop", trial)
+                continue  # acknowledged from the Zenoh callback already
             elif cmd == "start":
                 self.estopped = False
                 self.running = True
                 self.event("start", trial)
+                held = self.hold_reasons()
+                detail = f"not moving yet: {', '.join(held)}" if held else ""
             elif cmd == "stop":
                 self.running = False
                 self.driver.stop()
                 self.event("stop", trial)
             elif cmd in ("params", "reset"):
                 if msg["params"]:
-                    self._set_params(msg["params"], trial)
+                    ok, detail = self._set_params(msg["params"], trial)
                 if cmd == "reset":
                     self.controller.reset()
                     self.peers.clear()
                     flush = getattr(self.driver, "flush", None)
-                    if flush:
+                    if flush and self.driver_open:
                         flush()
                     self._detecting = self._holding = self._had_peers = False
                     self._last_t = None
                     self.event("reset", trial)
+            if msg.get("id") is not None:
+                self._send_ack(self.ledger.finish(msg["id"], self._ack_body(msg["id"], cmd, ok, detail)))
 
-    def _set_params(self, changes: dict, trial: str = "") -> None:
+    def hold_reasons(self) -> list[str]:
+        """Why the robot would not move now even if running: faults, e-stop, holding, no driver."""
+        out = list(self._faults)
+        if self.estopped:
+            out.append("estop")
+        if self._holding:
+            out.append("holding (every peer lost)")
+        if not self.driver_open and not self._faults:
+            out.append("driver not open")
+        return out
+
+    def _set_params(self, changes: dict, trial: str = "") -> tuple[bool, str]:
         new = {**self._control_dict, **changes}
         try:
             params = ControlParams.from_dict(new, origin="control")
@@ -243,10 +540,11 @@ class Agent:
         except ConfigError as exc:
             self.event("fault", f"bad_params[{trial}]: {exc}" if trial else f"bad_params: {exc}")
             self.drops.add("control:bad_params")
-            return
+            return False, f"bad_params: {exc}"
         self._control_dict, self.params = new, params
         self.controller = Controller(params, self.law)
         self.event("params", json.dumps(changes, sort_keys=True))
+        return True, ""
 
     # ------------------------------------------------------------------ the loop
     def _watchdog(self) -> None:
@@ -260,32 +558,59 @@ class Agent:
                 self.event("fault", f"loop_stalled: no iteration for {late:.2f} s")
 
     def _set_faults(self, faults: tuple[str, ...]) -> None:
+        faults = tuple(dict.fromkeys(faults))
         if faults == self._faults:
             return
         new = sorted(set(faults) - set(self._faults))
         cleared = sorted(set(self._faults) - set(faults))
         self._faults = faults
+        if faults:
+            self._moving_allowed = False
         for f in new:
             self.event("fault", f)
         for f in cleared:
             self.event("fault_cleared", f)
+        if new or cleared:
+            self._publish_status(force=True)
+
+    def _agent_faults(self, now: float) -> tuple[str, ...]:
+        """Faults the agent itself decides (not the driver): the dead-man heartbeat."""
+        if self.heartbeat_timeout_s and not self.heartbeat.alive(now):
+            return (FAULT_HEARTBEAT_LOST,)
+        return ()
+
+    def _degraded_step(self) -> None:
+        """The driver is not open: keep the wheels stopped, stay visible, retry it."""
+        now = time.monotonic()
+        self._last_loop, self._stalled = now, False
+        self._moving_allowed = False
+        if now >= self._next_open and self._open_driver():
+            return
+        self._set_faults((self._open_fault[0],) + self._agent_faults(now))
+        self._publish_status()
+        if self.settings.watchdog:
+            self._watchdog_feeder.tick()  # the process is healthy; the device is not
+        self.stopping.wait(min(1.0 / self.settings.rate_hz, max(0.0, self._next_open - now)))
 
     def step(self, timeout: float) -> Observation | None:
         """One loop iteration. Returns the observation handled, or None (no observation)."""
         self._apply_control()
+        if not self.driver_open:
+            self._degraded_step()
+            return None
         d = self.driver
         try:
             obs = d.observe(timeout)
         except TimeoutError as exc:
             if not d.lockstep:  # in lockstep the world is paused, not broken
                 d.stop()
-                self._set_faults(("stale:observe",))
+                self._set_faults(("stale:observe",) + self._agent_faults(time.monotonic()))
                 log.debug("%s", exc)
             self._publish_status()  # once a second even while no observation comes
             return None
         except DriverFault as exc:
             d.stop()
-            self._set_faults((exc.cause,))
+            self._set_faults((exc.cause,) + self._agent_faults(time.monotonic()))
             return None
         now = time.monotonic()
         period = 1.0 / self.settings.rate_hz
@@ -294,11 +619,14 @@ class Agent:
         self._last_loop = now
         self._stalled = False
         self._loops += 1
-        self._set_faults(tuple(obs.faults) + ((self._act_fault,) if self._act_fault else ()))
-        try:
-            self._publish_state(obs)
-        except Exception:
-            self.drops.add("state:send_failed")
+        self._last_extra = obs.extra
+        agent_faults = self._agent_faults(now)
+        self._set_faults(tuple(obs.faults) + ((self._act_fault,) if self._act_fault else ()) + agent_faults)
+        if FAULT_NO_POSE_FIX not in obs.faults:  # a robot that does not know where it is says nothing
+            try:
+                self._publish_state(obs)
+            except Exception:
+                self.drops.add("state:send_failed")
 
         if obs.detection and not self._detecting:
             self.event("detection", f"gas={obs.gas:.4g}", t=obs.t)
@@ -328,9 +656,10 @@ class Agent:
         if alone != self._holding:
             self._holding = alone
             self.event("hold" if alone else "resume", "every peer lost" if alone else f"{n_peers} peers")
+        self._moving_allowed = not self._faults and self.running and not self.estopped and not self._holding
         if self._faults:
             d.stop()
-        elif self.running and not self.estopped and not self._holding:
+        elif self._moving_allowed:
             cmd, _diag = self.controller.step(obs, nb, dt)
         try:
             d.act(cmd)
@@ -339,7 +668,7 @@ class Agent:
         except DriverFault as exc:  # e.g. the serial port went away mid-write
             d.stop()
             self._act_fault = exc.cause
-            self._set_faults(tuple(obs.faults) + (exc.cause,))
+            self._set_faults(tuple(obs.faults) + (exc.cause,) + agent_faults)
             return obs
         if not d.lockstep or obs.tick % max(1, int(self.settings.rate_hz)) == 0:
             self._publish_status()

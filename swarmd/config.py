@@ -71,6 +71,26 @@ class AgentSettings(BaseModel):
     watchdog: bool = True
     #: holding position when every peer is lost (the swarm's line cannot be kept alone)
     hold_when_alone: bool = True
+    #: dead-man heartbeat (swarm/<s>/heartbeat): move only while a fresh heartbeat was sent within
+    #: this many seconds; 0 turns it off. Unset: 1.0 s, or off for driver kind "sim" (lockstep)
+    heartbeat_timeout_s: float | None = Field(default=None, ge=0, le=60)
+    #: a received wall-clock `t` further than this from the robot's clock is counted and reported (s; 0: off)
+    clock_skew_max_s: float = Field(default=2.0, ge=0)
+    #: a driver that fails to open is retried this often (s); meanwhile the agent is up, degraded
+    driver_retry_s: float = Field(default=2.0, gt=0, le=60)
+
+    @field_validator("heartbeat_timeout_s")
+    @classmethod
+    def _heartbeat(cls, v):
+        if v is not None and 0 < v < 0.1:
+            raise ConfigError("", v, "must be 0 (off) or at least 0.1 s")
+        return v
+
+    def heartbeat_timeout(self, driver_kind: str | None) -> float:
+        """The timeout in force (s); 0 when the heartbeat is not required."""
+        if self.heartbeat_timeout_s is None:
+            return 0.0 if driver_kind == "sim" else 1.0
+        return float(self.heartbeat_timeout_s)
 
 
 class LawSettings(BaseModel):

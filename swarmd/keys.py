@@ -7,7 +7,10 @@ from __future__ import annotations
 
 import re
 
-PROTOCOL_VERSION = 1
+#: 2: acknowledged control (`id`, robots/<r>/ack), the dead-man heartbeat, acknowledged pose fixes,
+#: richer status (docs/protocol.md, "Changes"). Messages keep schema version 1: every change is
+#: an added optional field, a new key or a new event kind.
+PROTOCOL_VERSION = 2
 
 #: robot and swarm ids: one key chunk
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
@@ -69,6 +72,20 @@ def robot_control(swarm: str, robot: str) -> str:
 
 def wind(swarm: str) -> str:
     return f"swarm/{swarm}/wind"
+
+
+def heartbeat(swarm: str) -> str:
+    """The dead-man heartbeat: robots with a heartbeat timeout move only while they hear it."""
+    return f"swarm/{swarm}/heartbeat"
+
+
+def ack(swarm: str, robot: str) -> str:
+    """A robot's acknowledgements of control messages and pose fixes that carry an `id`."""
+    return f"{robot_root(swarm, robot)}/ack"
+
+
+def ack_all(swarm: str) -> str:
+    return f"swarm/{swarm}/robots/*/ack"
 
 
 def pose_fix(swarm: str, robot: str) -> str:

@@ -11,6 +11,7 @@ docs/protocol.md lists every kind and field.
 from __future__ import annotations
 
 import math
+import re
 import threading
 from collections import Counter
 from typing import Any, Callable
@@ -26,9 +27,18 @@ MAX_PAYLOAD = {"sim_obs": 64 * 1024, "default": 8 * 1024}
 
 EVENT_KINDS = (
     "detection", "detection_lost", "fault", "fault_cleared", "estop", "start", "stop", "reset", "params",
-    "peer_joined", "peer_lost", "hold", "resume", "shutdown", "overrun",
+    "peer_joined", "peer_lost", "hold", "resume", "shutdown", "overrun", "pose_fix", "clock_skew",
 )
 CONTROL_COMMANDS = ("start", "stop", "estop", "reset", "params")
+#: what an ack acknowledges: a control command, or a pose fix
+ACK_COMMANDS = CONTROL_COMMANDS + ("pose_fix",)
+#: control / pose-fix ids and heartbeat sources: 1-64 characters of [A-Za-z0-9_.:-]
+TOKEN_PATTERN = re.compile(r"^[A-Za-z0-9_.:-]{1,64}$")
+#: fault names the agent and drivers share (events, status)
+FAULT_NO_POSE_FIX = "no_pose_fix"  # the robot does not know where it is: it neither moves nor publishes state
+FAULT_HEARTBEAT_LOST = "heartbeat_lost"  # no fresh heartbeat within agent.heartbeat_timeout_s
+#: a heartbeat sender may publish at most this rarely (s)
+HEARTBEAT_PERIOD_MAX_S = 10.0
 
 
 class DropCounter:
@@ -125,6 +135,35 @@ def field_bool(d: dict, name: str, *, required: bool = True, default: bool = Fal
     return v
 
 
+def field_token(d: dict, name: str, *, required: bool = True) -> str | None:
+    """An id or source name: 1-64 characters of [A-Za-z0-9_.:-]."""
+    v = field_str(d, name, required=required, max_len=64)
+    if v is not None and not TOKEN_PATTERN.match(v):
+        raise BadMessage("bad_field", f"{name} is not 1-64 characters of [A-Za-z0-9_.:-]")
+    return v
+
+
+def field_opt_num(d: dict, name: str, *, lo: float | None = None) -> float | None:
+    """A number, or nil / absent (None)."""
+    if d.get(name) is None:
+        return None
+    v = field_num(d, name)
+    if lo is not None and v < lo:
+        raise BadMessage("bad_field", f"{name}={v} is below {lo}")
+    return v
+
+
+def field_counts(d: dict, name: str) -> dict[str, int]:
+    """A map label -> count >= 0 (at most 128 entries); absent is {}."""
+    m = d.get(name, {})
+    if not isinstance(m, dict) or len(m) > 128 or not all(
+        isinstance(k, str) and len(k) <= 128 and isinstance(v, int) and not isinstance(v, bool) and v >= 0
+        for k, v in m.items()
+    ):
+        raise BadMessage("bad_field", f"{name} must be a map of label -> count")
+    return m
+
+
 def field_robot(d: dict) -> str:
     r = field_str(d, "robot", max_len=64)
     if not ID_PATTERN.match(r):
@@ -177,15 +216,74 @@ def _control(d: dict) -> dict:
         "t": field_num(d, "t", required=False, default=0.0),
         "trial": field_str(d, "trial", required=False, max_len=128),
         "params": _params(d),
+        "id": field_token(d, "id", required=False),
     }
 
 
-def _status(d: dict) -> dict:
-    drops = d.get("drops", {})
-    if not isinstance(drops, dict) or len(drops) > 128 or not all(
-        isinstance(k, str) and isinstance(v, int) and not isinstance(v, bool) and v >= 0 for k, v in drops.items()
+def _ack(d: dict) -> dict:
+    return {
+        "robot": field_robot(d),
+        "t": field_num(d, "t"),
+        "id": field_token(d, "id"),
+        "cmd": field_str(d, "cmd", choices=ACK_COMMANDS),
+        "ok": field_bool(d, "ok"),
+        "detail": field_str(d, "detail", required=False, max_len=256) or "",
+    }
+
+
+def _heartbeat(d: dict) -> dict:
+    period = field_num(d, "period_s")
+    if not 0.0 < period <= HEARTBEAT_PERIOD_MAX_S:
+        raise BadMessage("bad_field", f"period_s={period} is not in (0, {HEARTBEAT_PERIOD_MAX_S:g}]")
+    return {
+        "t": field_num(d, "t"),
+        "seq": field_int(d, "seq", lo=0),
+        "source": field_token(d, "source"),
+        "period_s": period,
+        "estop": field_token(d, "estop", required=False),
+    }
+
+
+def _str_list(d: dict, name: str, n: int = 32, max_len: int = 128) -> list[str]:
+    v = d.get(name, [])
+    if not isinstance(v, (list, tuple)) or len(v) > n or not all(isinstance(x, str) and len(x) <= max_len for x in v):
+        raise BadMessage("bad_field", f"{name} must be a list of at most {n} short strings")
+    return list(v)
+
+
+def _str_map(d: dict, name: str, n: int = 16) -> dict[str, str]:
+    v = d.get(name, {})
+    if not isinstance(v, dict) or len(v) > n or not all(
+        isinstance(k, str) and len(k) <= 64 and isinstance(x, str) and len(x) <= 128 for k, x in v.items()
     ):
-        raise BadMessage("bad_field", "drops must be a map of cause -> count")
+        raise BadMessage("bad_field", f"{name} must be a map of at most {n} short strings")
+    return v
+
+
+def _battery(d: dict) -> dict | None:
+    b = d.get("battery")
+    if b is None:
+        return None
+    if not isinstance(b, dict) or len(b) > 16:
+        raise BadMessage("bad_field", "battery must be a map or nil")
+    out = {}
+    for k, v in b.items():
+        if not isinstance(k, str) or len(k) > 32:
+            raise BadMessage("bad_field", "battery keys must be short strings")
+        if v is None or (isinstance(v, str) and len(v) <= 64):
+            out[k] = v
+        elif isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+            out[k] = float(v)
+        else:
+            raise BadMessage("bad_field", f"battery.{k} must be a finite number, a short string or nil")
+    return out
+
+
+def _status(d: dict) -> dict:
+    # Fields after "drops" came with protocol 2; a status without them (an older agent) is valid.
+    moving = d.get("moving_allowed")
+    if moving is not None and not isinstance(moving, bool):
+        raise BadMessage("bad_field", "moving_allowed must be true, false or nil")
     return {
         "robot": field_robot(d),
         "t": field_num(d, "t"),
@@ -193,16 +291,27 @@ def _status(d: dict) -> dict:
         "estop": field_bool(d, "estop"),
         "overruns": field_int(d, "overruns", lo=0),
         "loops": field_int(d, "loops", lo=0),
-        "drops": drops,
+        "drops": field_counts(d, "drops"),
+        "wall_t": field_opt_num(d, "wall_t"),
+        "faults": _str_list(d, "faults"),
+        "moving_allowed": moving,
+        "battery": _battery(d),
+        "drivers": _str_map(d, "drivers"),
+        "pose_source": field_str(d, "pose_source", required=False, max_len=64) or "",
+        "last_heartbeat_age_s": field_opt_num(d, "last_heartbeat_age_s", lo=0.0),
+        "last_wind_age_s": field_opt_num(d, "last_wind_age_s", lo=0.0),
+        "clock_skew": field_counts(d, "clock_skew"),
     }
 
 
 def _wind(d: dict) -> dict:
-    return {"t": field_num(d, "t"), "wind": field_vec(d, "wind", 2)}
+    return {"t": field_num(d, "t"), "wind": field_vec(d, "wind", 2),
+            "source": field_token(d, "source", required=False)}
 
 
 def _pose_fix(d: dict) -> dict:
-    return {"t": field_num(d, "t"), "pose": field_vec(d, "pose", 3)}
+    return {"t": field_num(d, "t"), "pose": field_vec(d, "pose", 3),
+            "id": field_token(d, "id", required=False), "source": field_token(d, "source", required=False)}
 
 
 VALIDATORS: dict[str, Callable[[dict], dict]] = {
@@ -212,6 +321,8 @@ VALIDATORS: dict[str, Callable[[dict], dict]] = {
     "status": _status,
     "wind": _wind,
     "pose_fix": _pose_fix,
+    "ack": _ack,
+    "heartbeat": _heartbeat,
 }
 
 

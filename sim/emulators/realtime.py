@@ -50,7 +50,7 @@ class RealtimeLoop:
         # One broadcast for the swarm (as in the paper): the mean wind over the robots.
         w = np.mean(self.world.wind_at(np.array([poses[r][:2] for r in ids])), axis=0)
         self.session.put(keys.wind(self.swarm_id),
-                         messages.pack("wind", {"t": float(self.world.t), "wind": [float(w[0]), float(w[1])]}))
+                         messages.pack("wind", {"t": time.time(), "wind": [float(w[0]), float(w[1])]}))
 
     def _run(self) -> None:
         period = self.world.dt / self.speed

@@ -5,7 +5,6 @@ import math
 import os
 import time
 
-import msgpack
 import numpy as np
 import pytest
 import zenoh
@@ -17,7 +16,6 @@ from drivers.wind import SerialAnemometer, mwv_to_world, parse_mwv
 from sim.emulators import EmulatedRobot, driver_config
 from sim.emulators.realtime import RealtimeLoop
 from sim.world import World
-from swarmd import keys, messages
 from swarmd.errors import ConfigError
 from swarmd.zenoh_config import free_tcp_port, loopback_settings, to_zenoh_config
 from drivers_wait import wait_for
@@ -52,8 +50,15 @@ def test_config_errors_name_the_field(cfg, field):
 def test_zenoh_sources_need_a_session():
     with pytest.raises(ConfigError, match="driver.wind.source"):
         HardwareDriver({"roomba": {"port": "/dev/x"}})
-    with pytest.raises(ConfigError, match="driver.pose.source"):
-        HardwareDriver({"roomba": {"port": "/dev/x"}, "wind": {"source": "fixed"}, "pose": {"source": "zenoh"}})
+
+
+def test_without_an_initial_pose_the_robot_waits_for_a_fix():
+    drv = HardwareDriver({"roomba": {"port": "/dev/x"}, "wind": {"source": "fixed"}})
+    assert drv.pose.faults() == ("no_pose_fix",) and drv.pose.label == "odometry:none"
+    with pytest.raises(ConfigError, match="pose_fix.pose"):
+        drv.apply_pose_fix([1.0, math.nan, 0.0])
+    drv.apply_pose_fix([1.0, 2.0, 0.5])
+    assert drv.pose.faults() == () and drv.pose.label == "odometry:fix"
 
 
 # ----------------------------------------------------------------- pure helpers
@@ -225,18 +230,19 @@ def test_gas_detection_in_the_plume():
         rig.close()
 
 
-def test_pose_fix_over_zenoh_and_bad_messages_dropped(rig):
-    drv = rig.driver(pose={"source": "zenoh", "initial": [4.0, 3.0, 0.0]})
+def test_pose_fix_restarts_odometry_and_no_pose_refuses_to_move(rig):
+    """(Pose fixes reach the driver through the agent: tests/agent/test_protocol2.py.)"""
+    drv = rig.driver(pose={"source": "odometry"})  # no initial pose
     drv.open()
     try:
-        wait_for(lambda: not drv.observe(1.0).faults)
-        key = keys.pose_fix(SWARM, "r1")
-        rig.pub_session.put(key, b"\x00garbage")
-        rig.pub_session.put(key, msgpack.packb({"v": 1, "t": 0.0, "pose": [1.0, "x", 0.0]}))
-        rig.pub_session.put(key, messages.pack("pose_fix", {"t": 1.0, "pose": [4.5, 3.5, 0.1]}))
-        wait_for(lambda: drv.pose.fixes == 1)
-        assert drv.observe(1.0).pose == pytest.approx([4.5, 3.5, 0.1], abs=0.01)
-        assert drv.pose.drops.total == 2
+        obs = wait_for(lambda: (o := drv.observe(1.0)) and o.faults == ("no_pose_fix",) and o)
+        drv.act(Command(0.2, 0.0))
+        time.sleep(0.1)
+        assert rig.em.roomba.left_mm_s == rig.em.roomba.right_mm_s == 0  # refused: no pose
+        drv.apply_pose_fix([4.5, 3.5, 0.1])
+        obs = wait_for(lambda: (o := drv.observe(1.0)) and not o.faults and o)
+        assert obs.pose == pytest.approx([4.5, 3.5, 0.1], abs=0.01)
+        assert drv.pose.fixes == 1 and drv.pose.label == "odometry:fix"
     finally:
         drv.close()
 
