@@ -189,10 +189,11 @@ class Commander:
                        {r for r in targets if r not in got and r in tokens_at_start and r not in alive})
 
     def control(self, cmd: str, robots: list[str] | None = None, params: dict | None = None,
-                trial: str | None = None, timeout_s: float = 3.0, resend_s: float = 0.25) -> Outcome:
+                trial: str | None = None, timeout_s: float = 3.0, resend_s: float = 0.25,
+                cid: str | None = None) -> Outcome:
         """Send `cmd` to `robots` (default: every live robot, on the swarm key) until each
-        acknowledges or timeout_s passes."""
-        cid = new_id(cmd)
+        acknowledges or timeout_s passes. `cid`: the id to use (default: a fresh one)."""
+        cid = cid or new_id(cmd)
         body = {"cmd": cmd, "t": time.time(), "params": dict(params or {}), "id": cid}
         if trial:
             body["trial"] = trial

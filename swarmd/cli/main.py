@@ -10,11 +10,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from swarmd.cli import certs, probe, router, science, sim, trials
+from swarmd.cli import certs, feed, probe, router, science, sim, steer, trials
 from swarmd.errors import ConfigError, SwarmdError
 
 # Subcommand modules, in the order they appear in --help.
-COMMAND_MODULES = (sim, science, trials, probe, router, certs)
+COMMAND_MODULES = (sim, science, trials, probe, router, certs, steer, feed)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -213,6 +213,27 @@ class TrialSpec(_Model):
     established: EstablishedSpec = Field(default_factory=EstablishedSpec)
 
 
+class HardwareWindSpec(_Model):
+    """The wind the supervisor broadcasts on swarm/<s>/wind during a hardware campaign."""
+
+    #: "trial": each trial's configured wind (its speed, wind.direction_rad), as the paper's
+    #: experiments broadcast it; "serial": an NMEA 0183 MWV anemometer on this machine; "none":
+    #: another process publishes it (`swarm wind`)
+    source: Literal["trial", "serial", "none"] = "trial"
+    port: str | None = None
+    baud: int = Field(4800, gt=0)
+    #: the anemometer's bow (its 0 degrees) in the world frame, rad CCW from +x
+    heading_rad: float = 0.0
+    #: messages per second (the agents call wind older than 3 s stale)
+    rate_hz: float = Field(5.0, ge=0.5, le=50)
+
+    @model_validator(mode="after")
+    def _port(self):
+        if self.source == "serial" and not self.port:
+            raise ConfigError("port", self.port, "required when hardware.wind.source is 'serial'")
+        return self
+
+
 class HardwareSpec(_Model):
     """Real robots: the swarm id and robot ids the agents run with, and the Zenoh session."""
 
@@ -224,6 +245,16 @@ class HardwareSpec(_Model):
     join_timeout_s: float = Field(30.0, gt=0, le=3600)
     #: true: the operator also confirms every result before it is stored
     confirm_results: bool = False
+    #: true: each trial lists every robot's release pose (drawn from the trial's seed in the
+    #: release region), the operator places them, and the supervisor sends each its pose fix
+    place_robots: bool = True
+    #: release poses are at least this far apart, centre to centre (m)
+    min_separation_m: float = Field(0.4, gt=0)
+    #: the dead-man heartbeat's period while the campaign runs (s; the robots' timeout is 1 s)
+    heartbeat_period_s: float = Field(0.2, gt=0, le=2.0)
+    #: seconds to wait for every robot to acknowledge a command or a pose fix
+    ack_timeout_s: float = Field(5.0, gt=0)
+    wind: HardwareWindSpec = Field(default_factory=HardwareWindSpec)
 
     @field_validator("swarm_id")
     @classmethod

@@ -16,6 +16,7 @@ from sim.emulators.realtime import RealtimeLoop
 from sim.world import World
 from swarmd.bus import open_session
 from swarmd.control import formation_error
+from swarmd.heartbeat import HeartbeatSender
 from swarmd.law import resolve_law
 from swarmd.zenoh_config import ZenohSettings, free_tcp_port
 
@@ -35,6 +36,7 @@ def swarm(tmp_path):
         world.add_robot(f"r{i}", (x, y, math.pi / 2))
     ems = {rid: EmulatedRobot(world, rid) for rid in world.robot_ids}
     loop = RealtimeLoop(world, ems, router, SWARM).start()
+    heartbeat = HeartbeatSender(router, SWARM).start()  # hardware agents move only while they hear it
     procs = []
     for rid, em in ems.items():
         cfg = {"robot_id": rid, "swarm_id": SWARM, "driver": driver_config(em), "law": {"name": "eq9"},
@@ -55,6 +57,7 @@ def swarm(tmp_path):
         except subprocess.TimeoutExpired:
             p.kill()
     loop.stop()
+    heartbeat.stop()
     for em in ems.values():
         em.close()
     router.close()

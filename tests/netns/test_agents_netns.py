@@ -84,7 +84,9 @@ class EmulatedSwarm:
         if pose is not None:
             driver["pose"]["initial"] = [float(v) for v in pose]
         cfg = {"robot_id": rid, "swarm_id": SWARM, "driver": driver, "law": {"name": "eq9"},
-               "zenoh": self.zenoh_table(rid), "agent": {"autostart": True, "watchdog": False}}
+               "zenoh": self.zenoh_table(rid),
+               # no heartbeat here (its behaviour across namespaces is tests/netns/test_heartbeat_netns.py)
+               "agent": {"autostart": True, "watchdog": False, "heartbeat_timeout_s": 0}}
         path = self.workdir / f"{rid}-{len(self.retired)}.toml"
         path.write_text(toml_text(cfg))
         if rid in self.agents:
