@@ -139,6 +139,7 @@ class Agent:
         self._last_wind_rx: float | None = None
         self._last_extra: dict = {}
         self._moving_allowed = False
+        self._act_lock = threading.Lock()  # an e-stop's wheel stop and the loop's act() never interleave
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
@@ -252,7 +253,6 @@ class Agent:
         msg = receive_sample("control", sample, self.drops)
         if msg is None:
             return
-        self._check_clock("control", msg["t"])
         cid = msg["id"]
         if cid is not None:
             seen, ack = self.ledger.state(cid)
@@ -261,6 +261,7 @@ class Agent:
                 return
             if seen == "pending":  # queued; its ack follows once it is applied
                 return
+        self._check_clock("control", msg["t"])
         if msg["cmd"] == "estop":
             # Act here, on the Zenoh thread: the loop may be blocked in observe() for a period.
             self._estop_now("E-STOP received")
@@ -276,20 +277,22 @@ class Agent:
                 self.ledger.forget(cid)  # not applied: a re-send gets another chance
 
     def _estop_now(self, why: str) -> None:
-        self.estopped = True
-        if self.driver is not None:
-            self.driver.stop()
+        # Under the act lock: once this returns (and the ack goes out) no motion command follows.
+        with self._act_lock:
+            self.estopped = True
+            if self.driver is not None:
+                self.driver.stop()
         log.warning("%s", why)
 
     def _on_heartbeat(self, sample) -> None:
         hb = receive_sample("heartbeat", sample, self.drops)
         if hb is None:
             return
-        self._check_clock("heartbeat", hb["t"], hb["source"])
         verdict = self.heartbeat.offer(hb)
         if verdict != "fresh":
             self.drops.add(f"heartbeat:{verdict}")  # neither stops nor starts anyone
             return
+        self._check_clock("heartbeat", hb["t"], hb["source"])  # fresh ones only: a replay's t is old
         eid = hb["estop"]
         if eid is not None and self.ledger.state(eid)[0] is None:
             # An e-stop this robot never saw (its link was down when it went out): apply it now.
@@ -305,13 +308,13 @@ class Agent:
         fix = receive_sample("pose_fix", sample, self.drops)
         if fix is None:
             return
-        self._check_clock("pose_fix", fix["t"], fix["source"] or "")
         cid = fix["id"]
         if cid is not None:
             seen, ack = self.ledger.state(cid)
             if seen == "done":
                 self._send_ack(ack)
                 return
+        self._check_clock("pose_fix", fix["t"], fix["source"] or "")
         apply = getattr(self.driver, "apply_pose_fix", None)
         if apply is None:
             ok, detail = False, f"driver kind {self.driver_kind!r} takes no pose fixes"
@@ -662,7 +665,8 @@ class Agent:
         elif self._moving_allowed:
             cmd, _diag = self.controller.step(obs, nb, dt)
         try:
-            d.act(cmd)
+            with self._act_lock:
+                d.act(STOP if self.estopped else cmd)
             if self._act_fault:
                 self._act_fault = None  # a command went through again: cleared at the next observation
         except DriverFault as exc:  # e.g. the serial port went away mid-write

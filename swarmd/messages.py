@@ -136,7 +136,9 @@ def field_bool(d: dict, name: str, *, required: bool = True, default: bool = Fal
 
 
 def field_token(d: dict, name: str, *, required: bool = True) -> str | None:
-    """An id or source name: 1-64 characters of [A-Za-z0-9_.:-]."""
+    """An id or source name: 1-64 characters of [A-Za-z0-9_.:-]; when optional, nil means absent."""
+    if not required and d.get(name) is None:
+        return None
     v = field_str(d, name, required=required, max_len=64)
     if v is not None and not TOKEN_PATTERN.match(v):
         raise BadMessage("bad_field", f"{name} is not 1-64 characters of [A-Za-z0-9_.:-]")

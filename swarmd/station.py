@@ -194,33 +194,37 @@ class Commander:
         """Send `cmd` to `robots` (default: every live robot, on the swarm key) until each
         acknowledges or timeout_s passes. `cid`: the id to use (default: a fresh one)."""
         cid = cid or new_id(cmd)
-        body = {"cmd": cmd, "t": time.time(), "params": dict(params or {}), "id": cid}
+        body = {"cmd": cmd, "params": dict(params or {}), "id": cid}
         if trial:
             body["trial"] = trial
-        payload = pack("control", body)
+        pack("control", dict(body, t=0.0))  # a bad message fails here, before anything is sent
         everyone = robots is None
         targets = self.robots() if everyone else list(robots)
 
+        def payload():  # stamped when sent: `t` is the send time of this copy
+            return pack("control", dict(body, t=time.time()))
+
         def first():
             if everyone:
-                self._pub(keys.control(self.swarm)).put(payload)
+                self._pub(keys.control(self.swarm)).put(payload())
             else:
                 for r in targets:
-                    self._pub(keys.robot_control(self.swarm, r)).put(payload)
+                    self._pub(keys.robot_control(self.swarm, r)).put(payload())
 
         return self._until_acked(cid, cmd, targets, first,
-                                 lambda r: self._pub(keys.robot_control(self.swarm, r)).put(payload),
+                                 lambda r: self._pub(keys.robot_control(self.swarm, r)).put(payload()),
                                  timeout_s, resend_s, grow=everyone and cmd == "estop")
 
     def pose_fixes(self, poses: dict[str, tuple[float, float, float]], timeout_s: float = 3.0,
                    resend_s: float = 0.25) -> Outcome:
         """Send each robot its pose fix (one id for the batch) until each acknowledges."""
         cid = new_id("pose")
-        payloads = {r: pack("pose_fix", {"t": time.time(), "pose": [float(v) for v in p], "id": cid,
-                                         "source": self.source}) for r, p in poses.items()}
+        bodies = {r: {"pose": [float(v) for v in p], "id": cid, "source": self.source} for r, p in poses.items()}
+        for b in bodies.values():
+            pack("pose_fix", dict(b, t=0.0))  # a bad pose fails here, before anything is sent
 
         def send(r):
-            self._pub(keys.pose_fix(self.swarm, r)).put(payloads[r])
+            self._pub(keys.pose_fix(self.swarm, r)).put(pack("pose_fix", dict(bodies[r], t=time.time())))
 
         return self._until_acked(cid, "pose_fix", sorted(poses), lambda: [send(r) for r in sorted(poses)],
                                  send, timeout_s, resend_s)
