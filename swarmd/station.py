@@ -24,6 +24,10 @@ from swarmd.errors import ConfigError
 from swarmd.messages import DropCounter, pack, receive_sample
 
 
+#: the liveliness subscriber's history of existing tokens is given this long to arrive (s)
+SETTLE_S = 0.3
+
+
 def new_id(prefix: str) -> str:
     """A fresh command id (control and pose-fix ids: 1-64 of [A-Za-z0-9_.:-])."""
     return f"{prefix}-{uuid.uuid4().hex[:16]}"
@@ -79,6 +83,7 @@ class Commander:
         self._acks: dict[str, dict[str, tuple[dict, float]]] = {}  # id -> robot -> (ack, received)
         self._alive: set[str] = set()
         self._pubs: dict[str, object] = {}
+        self._t0 = time.monotonic()
         self._subs = [
             session.declare_subscriber(keys.ack_all(swarm_id), self._on_ack),
             session.liveliness().declare_subscriber(keys.liveliness_all(swarm_id), self._on_token, history=True),
@@ -114,9 +119,14 @@ class Commander:
 
     # ------------------------------------------------------------ robots
     def robots(self, timeout_s: float = 2.0) -> list[str]:
-        """The robots holding a liveliness token now (asked of the network, not guessed)."""
+        """The robots holding a liveliness token now: the tokens our liveliness subscriber has
+        been told of (its history arrives a few ms after the session opens: we give it
+        SETTLE_S) joined with the answer to a liveliness query."""
         import zenoh
 
+        wait = self._t0 + SETTLE_S - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
         found = set()
         try:
             replies = self.session.liveliness().get(keys.liveliness_all(self.swarm), timeout=timeout_s,
@@ -136,11 +146,17 @@ class Commander:
         with self._cond:
             return set(self._alive)
 
-    def check_robots(self, wanted, flag: str = "--robot") -> list[str]:
-        """The wanted robots if all are alive; else a ConfigError naming the first unknown one."""
-        live = self.robots()
+    def check_robots(self, wanted, flag: str = "--robot", wait_s: float = 2.0) -> list[str]:
+        """The wanted robots if all are alive (waiting up to wait_s for their tokens); else a
+        ConfigError naming the first unknown one."""
         for r in wanted:
             keys.check_id(flag, r)
+        deadline = time.monotonic() + wait_s
+        live = self.robots()
+        while not set(wanted) <= set(live) and time.monotonic() < deadline:
+            time.sleep(0.1)
+            live = self.robots()
+        for r in wanted:
             if r not in live:
                 have = ", ".join(live) if live else "none"
                 raise ConfigError(flag, r, f"no such robot alive in swarm {self.swarm!r} (alive: {have})")

@@ -12,6 +12,7 @@ CONNECT_TIMEOUT_MS for an unreachable endpoint; a failure is one ConfigError lin
 from __future__ import annotations
 
 import argparse
+import contextlib
 import signal
 import threading
 
@@ -67,9 +68,14 @@ def open_bus(args):
                           f"cannot open a Zenoh session: {parser_message(exc)}") from None
 
 
-def stop_event() -> threading.Event:
-    """An event set by SIGINT or SIGTERM (long-running commands end cleanly, exit 0)."""
+@contextlib.contextmanager
+def stop_on_signals():
+    """An event set by SIGINT or SIGTERM while the block runs (long-running commands end
+    cleanly, exit 0); the previous handlers come back afterwards."""
     ev = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: ev.set())
-    return ev
+    old = {sig: signal.signal(sig, lambda *_: ev.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield ev
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)

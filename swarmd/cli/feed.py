@@ -24,7 +24,7 @@ from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from swarmd.cli.args import positive_float
-from swarmd.cli.busargs import add_bus_arguments, open_bus, stop_event
+from swarmd.cli.busargs import add_bus_arguments, open_bus, stop_on_signals
 from swarmd.errors import ConfigError, config_error
 from swarmd.keys import check_id
 
@@ -115,14 +115,14 @@ def _heartbeat(args, session, role: str):
 
 
 def run_heartbeat(args) -> int:
-    stop = stop_event()
     session = open_bus(args)
     hb = None
     try:
-        hb = _heartbeat(args, session, "heartbeat")
-        print(f"swarm heartbeat: every {hb.period_s:g} s on swarm/{args.swarm}/heartbeat as {hb.source}; "
-              f"SIGINT or SIGTERM stops it", file=sys.stderr, flush=True)
-        _run_until(args, stop)
+        with stop_on_signals() as stop:
+            hb = _heartbeat(args, session, "heartbeat")
+            print(f"swarm heartbeat: every {hb.period_s:g} s on swarm/{args.swarm}/heartbeat as {hb.source}; "
+                  f"SIGINT or SIGTERM stops it", file=sys.stderr, flush=True)
+            _run_until(args, stop)
     finally:
         if hb is not None:
             hb.stop()
@@ -158,7 +158,6 @@ def run_wind(args) -> int:
     from swarmd.station import WindSender
 
     source, what, close_source = _wind_source(args)
-    stop = stop_event()
     session = None
     sender = hb = None
     try:
@@ -170,13 +169,14 @@ def run_wind(args) -> int:
             else:
                 print("swarm wind: readings are back", file=sys.stderr, flush=True)
 
-        sender = WindSender(session, args.swarm, source, rate_hz=args.rate, on_gap=gap).start()
-        if not args.no_heartbeat:
-            hb = _heartbeat(args, session, "wind")
-        print(f"swarm wind: {what} on swarm/{args.swarm}/wind at {args.rate:g} Hz"
-              + ("" if hb is None else f", heartbeat every {hb.period_s:g} s as {hb.source}")
-              + "; SIGINT or SIGTERM stops it", file=sys.stderr, flush=True)
-        _run_until(args, stop)
+        with stop_on_signals() as stop:
+            sender = WindSender(session, args.swarm, source, rate_hz=args.rate, on_gap=gap).start()
+            if not args.no_heartbeat:
+                hb = _heartbeat(args, session, "wind")
+            print(f"swarm wind: {what} on swarm/{args.swarm}/wind at {args.rate:g} Hz"
+                  + ("" if hb is None else f", heartbeat every {hb.period_s:g} s as {hb.source}")
+                  + "; SIGINT or SIGTERM stops it", file=sys.stderr, flush=True)
+            _run_until(args, stop)
     finally:
         for ent in (hb, sender):
             if ent is not None:

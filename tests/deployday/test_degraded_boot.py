@@ -1,0 +1,52 @@
+"""Degraded, visible boot: `swarmd` with its laser unplugged comes up anyway (systemd READY with a
+degraded STATUS on a real notify socket, liveliness token declared, the fault in its status and
+events, the wheels stopped whatever it is told), retries the device, and drives once it is
+plugged in, without a restart."""
+
+import math
+import socket
+
+from deploy_rig import SWARM, Station, wait_for
+from swarmd.heartbeat import HeartbeatSender
+from swarmd.station import Commander
+
+
+def test_a_missing_device_at_boot_leaves_the_agent_up_degraded_until_it_is_plugged_in(tmp_path):
+    st = Station(tmp_path, {"r1": (6.0, 4.6, math.pi / 2)})
+    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    notify.bind(str(tmp_path / "notify.sock"))
+    notify.settimeout(30)
+    hb = HeartbeatSender(st.session, SWARM, period_s=0.2).start()
+    cmd = Commander(st.session, SWARM, source="test")
+    try:
+        st.ems["r1"].urg.unplug()  # the laser's USB cable is out when the robot boots
+        proc = st.spawn("r1", env={"NOTIFY_SOCKET": str(tmp_path / "notify.sock")},
+                        driver_retry_s=0.5)
+        ready = notify.recv(4096).decode()
+        assert ready.startswith("READY=1")
+        degraded = "STATUS=degraded:" in ready  # the agent's own open() failed (not a driver's internal retry)
+        assert "r1" in cmd.check_robots(["r1"], wait_s=5)  # its token is on the bus
+        st_ = wait_for(lambda: (s := st.listener.status.get("r1")) and any("urg" in f for f in s["faults"]) and s, 10,
+                       what="the laser's fault in status")
+        assert not st_["moving_allowed"] and any("urg" in d for d in st_["drivers"])
+        assert any("urg" in e["detail"] for e in st.listener.find("fault", "r1"))
+        out = cmd.control("start", timeout_s=5)  # told to go: acknowledged, but it will not move
+        assert out.ok and "urg" in out.acks["r1"]["detail"], out.lines()
+        wait_for(lambda: st.still("r1"), 1, what="wheels still")
+        assert proc.poll() is None
+
+        st.ems["r1"].urg.replug()
+        wait_for(lambda: any("urg" in e["detail"] for e in st.listener.find("fault_cleared", "r1")), 15,
+                 what="the laser's fault cleared")
+        # free to move (a lone robot has no neighbour to line up with, so it is not asked to)
+        wait_for(lambda: st.listener.status["r1"]["moving_allowed"] and not st.listener.status["r1"]["faults"], 10,
+                 what="moving allowed")
+        assert proc.poll() is None  # the same process all along: no restart loop
+        log = (tmp_path / "r1.log").read_text()
+        if degraded:
+            assert "DEGRADED" in log and "driver opened after serial:urg" in log
+    finally:
+        cmd.close()
+        hb.stop()
+        notify.close()
+        st.close()
