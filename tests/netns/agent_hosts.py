@@ -28,7 +28,7 @@ ZENOH_DIR = REPO / "deploy" / "zenoh"
 
 #: the agent's log format is "%(asctime)s %(name)s %(levelname)s %(message)s"
 _EVENT = re.compile(r" swarmd\.agent INFO event (\S+) ?(.*)$")
-_UP = re.compile(r" swarmd\.agent INFO agent \S+ up ")
+_UP = re.compile(r" swarmd\.agent (?:INFO|WARNING) agent \S+ up ")  # WARNING: up, degraded
 
 
 def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -78,6 +78,17 @@ class RobotLan:
         _ip("-n", ns, "addr", "add", f"{self.addr(i)}/24", "dev", "vh")
         _ip("-n", ns, "link", "set", "vh", "up", "multicast", "on")
         _ip("-n", ns, "route", "add", "224.0.0.0/4", "dev", "vh")  # multicast scouting goes out on vh
+
+    def attach_station(self) -> str:
+        """Join this (root) namespace to the bridge at <subnet>.200, as the operator's laptop on
+        the robot network; returns its address. Its veth goes with close() (tagged name)."""
+        root_end = f"{self.tag}vs"
+        _ip("link", "add", root_end, "type", "veth", "peer", "name", f"{self.tag}bs")
+        _ip("link", "set", f"{self.tag}bs", "netns", self.bridge_ns, "name", "vbs")
+        _ip("-n", self.bridge_ns, "link", "set", "vbs", "master", "br0", "up")
+        _ip("addr", "add", f"{self.subnet}.200/24", "dev", root_end)
+        _ip("link", "set", root_end, "up")
+        return f"{self.subnet}.200"
 
     def ns(self, i: int) -> str:
         return self.hosts[i - 1]
