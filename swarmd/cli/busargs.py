@@ -6,7 +6,8 @@
 
 Without --zenoh-config the session is a client of --endpoint with scouting off. With it, the
 file decides the mode and --endpoint is added to its connect list. Opening never waits more than
-CONNECT_TIMEOUT_MS for an unreachable endpoint; a failure is one ConfigError line.
+CONNECT_TIMEOUT_MS for an unreachable endpoint (a file's "retry forever" is overridden: a console
+command must not hang); a failure is one ConfigError line.
 """
 
 from __future__ import annotations
@@ -55,8 +56,9 @@ def open_bus(args):
 
     settings = bus_settings(args)
     cfg = to_zenoh_config(settings)
-    try:
-        if cfg.get_json("connect/timeout_ms") in ("null", None):
+    try:  # a console command never hangs on an unreachable router (client.json5 retries forever)
+        current = cfg.get_json("connect/timeout_ms")
+        if not (current.isdigit() and 0 < int(current) <= 10 * CONNECT_TIMEOUT_MS):
             cfg.insert_json5("connect/timeout_ms", str(CONNECT_TIMEOUT_MS))
     except Exception:
         pass
