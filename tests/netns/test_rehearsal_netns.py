@@ -1,10 +1,10 @@
 """A deployment day, rehearsed (issue 14, item 7): emulated robots on their own network
 namespaces, run the way docs/deploy.md says to run real ones.
 
-Three robot laptops (hosts 1-3) run `swarmd` with robot.example.toml's choices: the hardware
-driver (pty emulators of one real-time World, in this process), wind from Zenoh, odometry with no
-initial pose, autostart off, the 1 s heartbeat, and the shipped client.json5 pointed at the
-station's router. The station (this namespace, joined to the robot network) runs the router,
+Three robot laptops (hosts 1-3) run `swarmd` with deploy/robot.example.toml, filled in as an
+engineer would: robot id, device ports (pty emulators of one real-time World, in this process) and
+the shipped client.json5 pointed at the station's router. So: wind from Zenoh, odometry with no
+initial pose, autostart off, the 1 s heartbeat. The station (this namespace, joined to the robot network) runs the router,
 `swarm wind`, `swarm pose`, `swarm estop` (the real CLI, as subprocesses) and the hardware
 supervisor (a real HardwareRunner and campaign loop, the operator played by this test).
 
@@ -26,6 +26,7 @@ import subprocess
 import sys
 import threading
 import time
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -128,13 +129,17 @@ def test_a_deployment_day(lan, tmp_path):
     try:
         # ---- boot: robot02's gas bridge is unplugged
         lab.ems["robot02"].gas.unplug()
+        example = tomllib.loads((REPO / "deploy" / "robot.example.toml").read_text())
         for rid in ROBOTS:
-            driver = driver_config(lab.ems[rid])
-            driver["pose"] = {"source": "odometry"}  # no initial pose: it waits for a fix
-            cfg = {"robot_id": rid, "swarm_id": SWARM, "driver": driver, "law": {"name": "eq9"},
-                   "control": {"formation": "line"},
+            # robot.example.toml as an engineer fills it in: the robot's id, its ports (here the
+            # emulators' ptys and their gas channels), the router's client config; no systemd here
+            emulated = driver_config(lab.ems[rid])
+            driver = {**example["driver"], **{k: emulated[k] for k in ("roomba", "urg", "gas")}}
+            assert driver["wind"] == {"source": "zenoh"} and "initial" not in driver["pose"]
+            cfg = {**example, "robot_id": rid, "swarm_id": SWARM, "driver": driver,
                    "zenoh": {"config_file": str(client), "mode": "client"},
-                   "agent": {"autostart": False, "watchdog": False, "driver_retry_s": 1.0}}
+                   "agent": {**example["agent"], "watchdog": False, "driver_retry_s": 1.0}}
+            assert cfg["agent"]["autostart"] is False and cfg["agent"]["heartbeat_timeout_s"] == 1.0
             path = tmp_path / f"{rid}.toml"
             path.write_text(toml_text(cfg))
             agents[rid] = AgentProcess(lan.ns(HOST_OF[rid]), path, tmp_path / f"{rid}.log")
