@@ -169,16 +169,18 @@ class Commander:
             pub = self._pubs[key] = publisher(self.session, key, high=True)
         return pub
 
-    def _until_acked(self, cid: str, cmd: str, targets: list[str], first: Callable[[], None],
+    def _until_acked(self, cid: str, cmd: str, targets, first: Callable[[], None],
                      again: Callable[[str], None], timeout_s: float, resend_s: float,
                      grow: bool = False) -> Outcome:
+        """Send, then re-send to the silent until all of `targets` (a list, or a callable asked
+        after the first send) acknowledged or timeout_s passed."""
         t0 = time.monotonic()
         with self._cond:
             self._acks[cid] = {}
-        tokens_at_start = self.alive()
-        targets = list(targets)
         try:
             first()
+            targets = list(targets() if callable(targets) else targets)
+            tokens_at_start = self.alive() | set(targets)
             deadline = t0 + timeout_s
             next_send = t0 + resend_s
             while True:
@@ -206,16 +208,17 @@ class Commander:
 
     def control(self, cmd: str, robots: list[str] | None = None, params: dict | None = None,
                 trial: str | None = None, timeout_s: float = 3.0, resend_s: float = 0.25,
-                cid: str | None = None) -> Outcome:
-        """Send `cmd` to `robots` (default: every live robot, on the swarm key) until each
-        acknowledges or timeout_s passes. `cid`: the id to use (default: a fresh one)."""
+                cid: str | None = None, after_first: Callable[[], None] | None = None) -> Outcome:
+        """Send `cmd` to `robots` (default: every live robot, on the swarm key: sent at once,
+        the live robots are listed afterwards) until each acknowledges or timeout_s passes.
+        `cid`: the id to use (default: a fresh one); `after_first`: called once it went out."""
         cid = cid or new_id(cmd)
         body = {"cmd": cmd, "params": dict(params or {}), "id": cid}
         if trial:
             body["trial"] = trial
         pack("control", dict(body, t=0.0))  # a bad message fails here, before anything is sent
         everyone = robots is None
-        targets = self.robots() if everyone else list(robots)
+        targets = self.robots if everyone else list(robots)
 
         def payload():  # stamped when sent: `t` is the send time of this copy
             return pack("control", dict(body, t=time.time()))
@@ -226,6 +229,8 @@ class Commander:
             else:
                 for r in targets:
                     self._pub(keys.robot_control(self.swarm, r)).put(payload())
+            if after_first is not None:
+                after_first()
 
         return self._until_acked(cid, cmd, targets, first,
                                  lambda r: self._pub(keys.robot_control(self.swarm, r)).put(payload()),

@@ -109,7 +109,10 @@ def _run_until(args, stop, tick=None) -> None:
 
 def _heartbeat(args, session, role: str):
     from swarmd.heartbeat import HeartbeatSender, default_source
+    from swarmd.messages import TOKEN_PATTERN
 
+    if args.source is not None and not TOKEN_PATTERN.match(args.source):
+        raise ConfigError("--source", args.source, "must be 1-64 characters of [A-Za-z0-9_.:-]")
     return HeartbeatSender(session, args.swarm, source=args.source or default_source(role),
                            period_s=args.period).start()
 

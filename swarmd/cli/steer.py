@@ -93,21 +93,24 @@ def run(args) -> int:
     cmd = args.command_name
     params = params_from_args(args) if cmd == "params" else {}
     session = open_bus(args)
-    heartbeat = None
+    latch: list = []
     try:
         commander = Commander(session, args.swarm, source=default_source("console"))
         robots = commander.check_robots(args.robot) if args.robot else None
         cid = new_id(cmd)
-        if cmd == "estop" and robots is None:
-            # The e-stop rides on this command's heartbeat too, for as long as the command runs.
-            heartbeat = HeartbeatSender(session, args.swarm, source=default_source("estop"), period_s=0.1,
-                                        estop=cid).start()
+
+        def carry_on_heartbeat():
+            # Once sent, the e-stop also rides on this command's heartbeat while the command runs.
+            latch.append(HeartbeatSender(session, args.swarm, source=default_source("estop"), period_s=0.1,
+                                         estop=cid).start())
+
         outcome = commander.control(cmd, robots, params=params, timeout_s=args.timeout,
-                                    resend_s=RESEND_S.get(cmd, 0.25), cid=cid)
+                                    resend_s=RESEND_S.get(cmd, 0.25), cid=cid,
+                                    after_first=carry_on_heartbeat if cmd == "estop" and robots is None else None)
         commander.close()
     finally:
-        if heartbeat is not None:
-            heartbeat.stop()
+        for hb in latch:
+            hb.stop()
         session.close()
     return report(args, outcome)
 

@@ -105,6 +105,17 @@ def test_bad_input_is_one_line_naming_it(lab, capsys, tmp_path):
     code = main(["estop", "--endpoint", "tcp/127.0.0.1:1", "--swarm", SWARM])
     err = capsys.readouterr().err.splitlines()
     assert code == 2 and len(err) == 1 and err[0].startswith("swarm estop: error: --endpoint='tcp/127.0.0.1:1': cannot open")
+    # the shipped client config retries forever (boot order on a robot); a console command does not
+    dead = tmp_path / "client.json5"
+    dead.write_text((REPO / "deploy" / "zenoh" / "client.json5").read_text().replace(
+        "tcp/192.168.50.1:7447", "tcp/127.0.0.1:1"))
+    t0 = time.monotonic()
+    code = main(["stop", "--zenoh-config", str(dead), "--swarm", SWARM])
+    err = capsys.readouterr().err.splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith(f"swarm stop: error: --zenoh-config='{dead}': cannot open")
+    assert time.monotonic() - t0 < 5
+    code, _, err = swarm(lab, capsys, "heartbeat", "--source", "not valid", "--seconds", "1")
+    assert code == 2 and err == ["swarm heartbeat: error: --source='not valid': must be 1-64 characters of [A-Za-z0-9_.:-]"]
 
 
 def test_pose_fixes_from_the_command_line_and_a_file(lab, capsys, tmp_path):
@@ -112,6 +123,8 @@ def test_pose_fixes_from_the_command_line_and_a_file(lab, capsys, tmp_path):
     code, out, err = swarm(lab, capsys, "pose", "--robot", "r3", "6.0", "6.0", "1.5708", "--arena", "12", "10")
     assert code == 0 and out[0].startswith("r3: pose_fix ok"), err
     wait_for(lambda: lab.listener.status["r3"]["pose_source"] == "odometry:fix", 3)
+    code, out, err = swarm(lab, capsys, "pose", "--robot", "r3", "6.0", "6.0", "-1.5708")  # negative numbers
+    assert code == 0, err
     poses = tmp_path / "poses.toml"
     true = lab.world.poses()
     poses.write_text("[arena]\nwidth_m = 12.0\nheight_m = 10.0\n\n[poses]\n"
