@@ -164,15 +164,29 @@ class Agent:
         self._token = s.liveliness().declare_token(keys.liveliness(self.swarm, self.robot))
         if not self.driver.lockstep:
             threading.Thread(target=self._watchdog, name="swarmd-watchdog", daemon=True).start()
-        if self.driver_open:
+        missing = self._missing_devices()
+        if not missing:
             self._notify("READY=1")
             log.info("agent %s/%s up (driver %s)", self.swarm, self.robot, self.driver_kind)
         else:
-            cause, detail = self._open_fault
-            self._notify(f"READY=1\nSTATUS=degraded: {cause}: {detail}"[:400])
-            log.warning("agent %s/%s up (driver %s) DEGRADED: %s: %s; wheels stopped, retrying every %g s",
-                        self.swarm, self.robot, self.driver_kind, cause, detail, self.settings.driver_retry_s)
+            self._notify(f"READY=1\nSTATUS=degraded: {missing}"[:400])
+            log.warning("agent %s/%s up (driver %s) DEGRADED: %s; wheels stopped, retrying",
+                        self.swarm, self.robot, self.driver_kind, missing)
         self._publish_status(force=True)
+
+    def _missing_devices(self) -> str:
+        """What is missing at start, for systemd's STATUS and the journal ('' when nothing): the
+        driver's failed open(), or the devices its health() reports missing (they retry themselves)."""
+        if not self.driver_open:
+            cause, detail = self._open_fault
+            return f"{cause}: {detail}; retrying every {self.settings.driver_retry_s:g} s"
+        health = self._health()
+        devices, errors = health.get("devices"), health.get("errors") or {}
+        if not isinstance(devices, dict):
+            return ""
+        gone = [f"{name} {state}" + (f" ({errors[name]})" if isinstance(errors, dict) and errors.get(name) else "")
+                for name, state in devices.items() if state in ("missing", "reconnecting")]
+        return "; ".join(gone)
 
     def _declare_protocol2_subscriptions(self, s) -> None:
         """Heartbeat, pose fixes and the wind (for its clock check and age in status)."""
@@ -451,15 +465,17 @@ class Agent:
         return out
 
     def _driver_states(self, health: dict) -> dict[str, str]:
-        """Device -> state: from driver.health() when it reports devices, else read off the
-        faults named "<state>:<device>" (serial:roomba, stale:urg...) and a failed open()."""
+        """Device -> state: from driver.health() when it reports devices (with the reason a device
+        is missing), else read off the faults named "<state>:<device>" and a failed open()."""
         out: dict[str, str] = {}
         devices = health.get("devices")
+        errors = health.get("errors") if isinstance(health.get("errors"), dict) else {}
         if isinstance(devices, dict) and devices:
             for name, st in list(devices.items())[:16]:
                 if isinstance(st, dict):
                     st = st.get("state", st.get("status", "?"))
-                out[str(name)[:64]] = str(st)[:128]
+                why = errors.get(name)
+                out[str(name)[:64]] = (f"{st}: {why}" if why else str(st))[:128]
             return out
         for f in self._faults:
             state, sep, dev = f.partition(":")
@@ -575,6 +591,8 @@ class Agent:
             self.event("fault_cleared", f)
         if new or cleared:
             self._publish_status(force=True)
+            # `systemctl status swarmd` shows what holds the robot (a no-op without systemd)
+            self._notify(f"STATUS={'faults: ' + ', '.join(faults) if faults else 'running'}"[:400])
 
     def _agent_faults(self, now: float) -> tuple[str, ...]:
         """Faults the agent itself decides (not the driver): the dead-man heartbeat."""

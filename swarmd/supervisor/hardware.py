@@ -312,7 +312,8 @@ class HardwareRunner:
             from swarmd.control.metrics import formation_error
 
             fe = formation_error(final, (np.cos(direction), np.sin(direction)), trial.d1_m)
-        faults = [f"{e['robot']}: {e['detail']}" for e in rec["events"] if e["kind"] in ("fault", "estop", "token_lost")]
+        faults = [f"{e['robot']}: " + (e["detail"] if e["kind"] == "fault" else f"{e['kind']} {e['detail'] or ''}".strip())
+                  for e in rec["events"] if e["kind"] in ("fault", "estop", "token_lost")]
         # events were committed one by one as they came: do not store them twice
         return TrialResult(
             success=success, established=t_form is not None, time_to_formation_s=t_form,

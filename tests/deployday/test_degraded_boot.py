@@ -5,6 +5,7 @@ plugged in, without a restart."""
 
 import math
 import socket
+import threading
 
 from deploy_rig import SWARM, Station, wait_for
 from swarmd.heartbeat import HeartbeatSender
@@ -23,12 +24,21 @@ def test_a_missing_device_at_boot_leaves_the_agent_up_degraded_until_it_is_plugg
         proc = st.spawn("r1", env={"NOTIFY_SOCKET": str(tmp_path / "notify.sock")},
                         driver_retry_s=0.5)
         ready = notify.recv(4096).decode()
-        assert ready.startswith("READY=1")
-        degraded = "STATUS=degraded:" in ready  # the agent's own open() failed (not a driver's internal retry)
+        assert ready.startswith("READY=1\nSTATUS=degraded: urg missing (no such device"), ready
+        notes = []
+
+        def read_notes():  # what systemd would be told from here on
+            while True:
+                try:
+                    notes.append(notify.recv(4096).decode())
+                except OSError:  # closed at the end of the test, or timed out
+                    return
+
+        threading.Thread(target=read_notes, daemon=True).start()
         assert "r1" in cmd.check_robots(["r1"], wait_s=5)  # its token is on the bus
         st_ = wait_for(lambda: (s := st.listener.status.get("r1")) and any("urg" in f for f in s["faults"]) and s, 10,
                        what="the laser's fault in status")
-        assert not st_["moving_allowed"] and any("urg" in d for d in st_["drivers"])
+        assert not st_["moving_allowed"] and st_["drivers"]["urg"].startswith("missing: no such device")
         assert any("urg" in e["detail"] for e in st.listener.find("fault", "r1"))
         out = cmd.control("start", timeout_s=5)  # told to go: acknowledged, but it will not move
         assert out.ok and "urg" in out.acks["r1"]["detail"], out.lines()
@@ -42,9 +52,10 @@ def test_a_missing_device_at_boot_leaves_the_agent_up_degraded_until_it_is_plugg
         wait_for(lambda: st.listener.status["r1"]["moving_allowed"] and not st.listener.status["r1"]["faults"], 10,
                  what="moving allowed")
         assert proc.poll() is None  # the same process all along: no restart loop
-        log = (tmp_path / "r1.log").read_text()
-        if degraded:
-            assert "DEGRADED" in log and "driver opened after serial:urg" in log
+        assert "DEGRADED: urg missing" in (tmp_path / "r1.log").read_text()  # the journal line
+        # systemd's STATUS followed the faults: `systemctl status swarmd` showed what held it, then "running"
+        wait_for(lambda: notes and notes[-1] == "STATUS=running", 5, what="STATUS=running")
+        assert any("missing:urg" in n for n in notes)
     finally:
         cmd.close()
         hb.stop()

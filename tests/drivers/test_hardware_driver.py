@@ -261,7 +261,7 @@ def test_boot_with_the_roomba_unplugged_then_plugged_in(rig):
         assert obs.pose == pytest.approx([4.0, 3.0, 0.0])  # the configured start, held
         h = drv.health()
         assert h["devices"]["roomba"] == "missing" and h["battery"] is None
-        assert "no such device" in h["errors"]["roomba"] and h["pose_source"] == "odometry"
+        assert "no such device" in h["errors"]["roomba"] and h["pose_source"] == "odometry:initial"
         assert h["devices"]["urg"] in ("ok", "stale") and h["devices"]["gas"] in ("ok", "stale")
         drv.act(Command(0.2, 0.0))  # refused: nothing to drive, nothing written
         rig.em.roomba.replug()

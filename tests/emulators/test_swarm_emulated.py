@@ -109,6 +109,7 @@ def test_agent_boots_with_its_roomba_unplugged_then_drives_once_plugged_in(tmp_p
     em = EmulatedRobot(world, "r0")
     em.roomba.unplug()
     loop = RealtimeLoop(world, {"r0": em}, router, SWARM).start()
+    heartbeat = HeartbeatSender(router, SWARM).start()  # hardware agents move only while they hear it
     events, tokens, lock = [], [], threading.Lock()
     drops = messages.DropCounter()
 
@@ -160,5 +161,6 @@ def test_agent_boots_with_its_roomba_unplugged_then_drives_once_plugged_in(tmp_p
         for s in subs:
             s.undeclare()
         loop.stop()
+        heartbeat.stop()
         em.close()
         router.close()

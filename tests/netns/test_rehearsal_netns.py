@@ -227,7 +227,8 @@ def test_a_deployment_day(lan, tmp_path):
         assert counts == {"total": 2, "done": 2, "successes": counts["successes"], "interrupted": False, "failed": {}}
         assert all("heading" in p for p in prompts) and len(prompts) == 2
         assert json.loads(outcomes[0])["estopped"] is None and json.loads(outcomes[1])["estopped"]
-        assert not trials[1]["success"] and "estop" in trials[1]["faults_json"]
+        assert not trials[1]["success"]
+        assert {"robot01: estop", "robot02: estop"} <= set(json.loads(trials[1]["faults_json"]))
         print(f"measure[campaign]: trial 1 established={bool(trials[0]['established'])} "
               f"success={bool(trials[0]['success'])} ({trials[0]['wall_seconds']:.1f} s); trial 2 e-stopped "
               f"after {trials[1]['wall_seconds']:.1f} s")

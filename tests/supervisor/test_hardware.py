@@ -187,7 +187,7 @@ def test_an_estop_ends_the_trial_and_is_recorded(tmp_path):
         assert first["status"] == "done" and not first["success"] and second["status"] != "done"
         (outcome,) = store.db.execute("SELECT outcome_json FROM trial WHERE id = ?", (first["id"],)).fetchone()
         assert json.loads(outcome)["estopped"] == "c reported an e-stop"
-        assert "c: " in first["faults_json"]
+        assert json.loads(first["faults_json"]) == ["c: estop"]
         assert first["wall_seconds"] < 5  # ended by the e-stop, not by the time limit
         assert ("c", "estop") in [(e["robot"], e["kind"]) for e in store.events(first["id"])]
         assert not robots.winds  # wind.source = "none": another process publishes it
