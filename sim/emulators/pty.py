@@ -120,10 +120,11 @@ class PtyDevice(abc.ABC):
             except (OSError, ValueError):
                 continue  # unplugged under us
             if ready:
-                try:
-                    data = os.read(master, 4096)
-                except OSError:
-                    data = b""
+                with self._lock:  # unplug() may have closed it, and the number may now be another file's
+                    try:
+                        data = os.read(master, 4096) if self._master == master else b""
+                    except OSError:
+                        data = b""
                 if data:
                     if self.baudrate is not None and self.host_baudrate() != self.baudrate:
                         self.dropped_wrong_baud += len(data)

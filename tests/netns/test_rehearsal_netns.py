@@ -128,7 +128,9 @@ def test_a_deployment_day(lan, tmp_path):
     try:
         # ---- boot: robot02's gas bridge is unplugged
         lab.ems["robot02"].gas.unplug()
-        example = tomllib.loads((REPO / "deploy" / "robot.example.toml").read_text())
+        example_text = (REPO / "deploy" / "robot.example.toml").read_text()
+        example = tomllib.loads(example_text)
+        assert {"driver", "agent", "law", "control"} <= set(example), (sorted(example), len(example_text))
         for rid in ROBOTS:
             # robot.example.toml as an engineer fills it in: the robot's id, its ports (here the
             # emulators' ptys and their gas channels), the router's client config; no systemd here
@@ -147,8 +149,9 @@ def test_a_deployment_day(lan, tmp_path):
         wait(lambda: set(status) == set(ROBOTS), 10, "every robot's status")
         gas_fault = wait(lambda: next((f for f in status["robot02"]["faults"] if "gas" in f), None), 10,
                          "robot02's gas fault in its status")
-        for rid in ROBOTS:  # nobody knows where it is, nobody hears wind or heartbeat yet
-            assert {"no_pose_fix", "stale:wind", "heartbeat_lost"} <= set(status[rid]["faults"]) or rid == "robot02"
+        for rid in ("robot01", "robot03"):  # nobody knows where it is, nobody hears wind or heartbeat yet
+            wait(lambda: {"no_pose_fix", "stale:wind", "heartbeat_lost"} <= set(status[rid]["faults"]), 10,
+                 f"{rid}'s boot faults in its status")
         print(f"measure[boot]: robot02 up degraded with {gas_fault!r}; all three tokens and statuses on the bus")
         lab.ems["robot02"].gas.replug()
         agents["robot02"].wait("fault_cleared", gas_fault, timeout=15, exact=True)
@@ -227,7 +230,8 @@ def test_a_deployment_day(lan, tmp_path):
         assert all("heading" in p for p in prompts) and len(prompts) == 2
         assert json.loads(outcomes[0])["estopped"] is None and json.loads(outcomes[1])["estopped"]
         assert not trials[1]["success"]
-        assert {"robot01: estop", "robot02: estop"} <= set(json.loads(trials[1]["faults_json"]))
+        recorded = json.loads(trials[1]["faults_json"])  # "robot01: estop" (or "... via heartbeat of ...")
+        assert all(any(f.startswith(f"{r}: estop") for f in recorded) for r in ("robot01", "robot02")), recorded
         print(f"measure[campaign]: trial 1 established={bool(trials[0]['established'])} "
               f"success={bool(trials[0]['success'])} ({trials[0]['wall_seconds']:.1f} s); trial 2 e-stopped "
               f"after {trials[1]['wall_seconds']:.1f} s")
