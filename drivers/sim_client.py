@@ -40,6 +40,7 @@ class SimDriver(Driver):
         self._last: int | None = None  # the tick last handed out (None: any tick is next)
         self._tick: int | None = None  # the tick observed and not yet answered
         self._roster: tuple[int, tuple[str, ...]] | None = None  # (epoch, members)
+        self._delivery: tuple[int, int] | None = None  # (heard, near) to tell the server with the next command
         self._sub = None
         self._pub = None
 
@@ -82,9 +83,10 @@ class SimDriver(Driver):
                 self._cond.wait(left)
             tick = min(self._inbox)
             obs = self._inbox.pop(tick)
-            self._last = tick
-            for stale in [k for k in self._inbox if k <= tick]:
-                del self._inbox[stale]
+            if not obs.extra.get("prime"):  # a priming observation is answered, not counted as a tick
+                self._last = tick
+                for stale in [k for k in self._inbox if k <= tick]:
+                    del self._inbox[stale]
             self._tick = obs.tick
             epoch = obs.extra.get("epoch", 0)
             if "members" in obs.extra:
@@ -100,15 +102,26 @@ class SimDriver(Driver):
             self._last = None
             self._tick = None
 
-    def _send(self, cmd: Command) -> None:
+    def _send(self, cmd: Command, prime: bool = False) -> None:
         with self._cond:
             tick, self._tick = self._tick, None
+            delivery, self._delivery = self._delivery, None
         if tick is None or self._pub is None:
             return  # nothing to answer: the world is not moving this robot
+        heard, near = delivery if delivery is not None else (None, None)
         try:
-            self._pub.put(encode_cmd(self.robot_id, tick, cmd))
+            self._pub.put(encode_cmd(self.robot_id, tick, cmd, prime=prime, heard=heard, near=near))
         except Exception:  # session closed during shutdown
             self.drops.add("sim_cmd:send_failed")
+
+    def answer_prime(self) -> None:
+        """Answer a priming observation: this robot's subscriptions are in place."""
+        self._send(STOP, prime=True)
+
+    def report_delivery(self, heard: int, near: int) -> None:
+        """States received this tick and how many were neighbours: sent with the next command."""
+        with self._cond:
+            self._delivery = (heard, near)
 
     def act(self, cmd: Command) -> None:
         self._send(cmd)

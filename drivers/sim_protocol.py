@@ -7,7 +7,11 @@ Observation (server -> robot, key sim/<swarm>/robots/<robot>/obs), a msgpack map
     epoch:int (changes whenever the world's roster does), members:[str] (optional: the roster, sent
     in a robot's first observation of each epoch; the robots the lockstep barrier waits for)
 Command (robot -> server, key sim/<swarm>/robots/<robot>/cmd):
-    v=1, robot:str, tick:int (the observation it answers), lin:float (m/s), ang:float (rad/s)
+    v=1, robot:str, tick:int (the observation it answers), lin:float (m/s), ang:float (rad/s),
+    optional: prime:bool (answers a priming observation: the robot's subscriptions are in place),
+    heard:int (peers' states of this tick the robot received), near:int (of them, within Delta_d)
+The census (server -> every robot, key sim/<swarm>/census) is a swarm message (swarmd/messages.py):
+the agent's lockstep barrier reads it.
 
 Both sides validate what they receive; a bad message raises BadMessage and is counted, never fatal.
 """
@@ -55,7 +59,7 @@ def received_ranges(ranges) -> np.ndarray:
 MAX_MEMBERS = 4096
 
 
-def encode_obs(obs: Observation, members: list[str] | None = None, epoch: int = 0) -> bytes:
+def encode_obs(obs: Observation, members: list[str] | None = None, epoch: int = 0, prime: bool = False) -> bytes:
     ranges = np.asarray(obs.ranges, dtype="<f4").reshape(-1)
     angle_min, angle_step = wire_beams(obs.range_angles)
     body = {
@@ -75,6 +79,8 @@ def encode_obs(obs: Observation, members: list[str] | None = None, epoch: int = 
     }
     if members is not None:
         body["members"] = list(members)
+    if prime:
+        body["prime"] = True
     return pack("sim_obs", body)
 
 
@@ -92,6 +98,8 @@ def decode_obs(payload: bytes) -> Observation:
     if not isinstance(faults, list) or len(faults) > 16 or not all(isinstance(f, str) and len(f) < 64 for f in faults):
         raise BadMessage("bad_field", "faults must be a short list of strings")
     extra: dict = {"epoch": field_int(d, "epoch", required=False, default=0, lo=0)}
+    if field_bool(d, "prime", required=False, default=False):
+        extra["prime"] = True
     if "members" in d:
         members = d["members"]
         if not isinstance(members, list) or len(members) > MAX_MEMBERS or not all(
@@ -114,17 +122,36 @@ def decode_obs(payload: bytes) -> Observation:
     )
 
 
-def encode_cmd(robot: str, tick: int, cmd: Command) -> bytes:
+def encode_cmd(robot: str, tick: int, cmd: Command, *, prime: bool = False, heard: int | None = None,
+               near: int | None = None) -> bytes:
     lin, ang = float(cmd.v), float(cmd.omega)
     if not (math.isfinite(lin) and math.isfinite(ang)):
         lin, ang = 0.0, 0.0  # never put a non-finite speed on the wire
-    return pack("sim_cmd", {"robot": robot, "tick": int(tick), "lin": lin, "ang": ang})
+    body = {"robot": robot, "tick": int(tick), "lin": lin, "ang": ang}
+    if prime:
+        body["prime"] = True
+    if heard is not None:
+        body["heard"] = int(heard)
+    if near is not None:
+        body["near"] = int(near)
+    return pack("sim_cmd", body)
 
 
 def decode_cmd(payload: bytes) -> tuple[str, int, Command]:
+    robot, tick, cmd, _extra = decode_cmd_extra(payload)
+    return robot, tick, cmd
+
+
+def decode_cmd_extra(payload: bytes) -> tuple[str, int, Command, dict]:
+    """decode_cmd and the command's optional fields: prime, heard, near."""
     d = unpack_map(payload, "sim_cmd")
-    return field_robot(d), field_int(d, "tick", lo=0), Command(field_num(d, "lin"), field_num(d, "ang"))
+    extra = {"prime": field_bool(d, "prime", required=False, default=False)}
+    for name in ("heard", "near"):
+        v = field_int(d, name, required=False, default=None, lo=0)
+        if v is not None:
+            extra[name] = v
+    return field_robot(d), field_int(d, "tick", lo=0), Command(field_num(d, "lin"), field_num(d, "ang")), extra
 
 
-__all__ = ["beam_angles", "decode_cmd", "decode_obs", "encode_cmd", "encode_obs", "received_angles",
-           "received_ranges", "wire_beams"]
+__all__ = ["beam_angles", "decode_cmd", "decode_cmd_extra", "decode_obs", "encode_cmd", "encode_obs",
+           "received_angles", "received_ranges", "wire_beams"]

@@ -45,7 +45,7 @@ def die_with_parent() -> None:
 
 
 def agent_config(robot_id: str, swarm_id: str, endpoint: str, law: str, control: dict,
-                 driver: dict | None = None) -> dict:
+                 driver: dict | None = None, agent: dict | None = None) -> dict:
     """The TOML table of one simulated agent: the lockstep sim driver, a client of the router."""
     return {
         "robot_id": robot_id,
@@ -54,7 +54,7 @@ def agent_config(robot_id: str, swarm_id: str, endpoint: str, law: str, control:
         "law": {"name": law},
         "control": dict(control),
         "zenoh": {"mode": "client", "connect": [endpoint], "gossip": False},
-        "agent": {"autostart": True, "watchdog": False},
+        "agent": {"autostart": True, "watchdog": False, **(agent or {})},
     }
 
 

@@ -52,7 +52,7 @@ class SimSwarm:
                  seed: int = 0, swarm_id: str | None = None, endpoint: str | None = None,
                  control: dict | None = None, workdir: str | Path | None = None, quiet: bool = True,
                  start_timeout_s: float = 120.0, agent_log_level: str = "WARNING",
-                 agents_per_process: int | str | None = 1):
+                 agents_per_process: int | str | None = 1, scoped: bool = True, cell_m: float | None = None):
         self._closing = threading.Event()  # set by close(): a real-time run in another thread ends
         if not isinstance(n_robots, int) or isinstance(n_robots, bool) or not 1 <= n_robots <= MAX_ROBOTS:
             raise ConfigError("--robots", n_robots, f"must be an integer from 1 to {MAX_ROBOTS} for the processes engine")
@@ -79,6 +79,8 @@ class SimSwarm:
         self.start_timeout_s = start_timeout_s
         self.agents = AgentProcesses(self.workdir / "agents", agent_log_level)
         self.agents_per_process = agents_per_process_of(n_robots, agents_per_process)
+        self.scoped = bool(scoped)
+        self.cell_m = self._cell_size(cell_m)
         self.robot_ids = [f"r{i:02d}" for i in range(n_robots)]
         self.session = None
         self.server: SimServer | None = None
@@ -114,8 +116,21 @@ class SimSwarm:
     def _before_agents(self) -> None:
         """Hook for the emulated-devices swarm (devices must exist before the agents open them)."""
 
+    def _cell_size(self, cell_m: float | None) -> float:
+        """The swarm's cell grid (swarmd/scope.py): given, or Delta_d at the world's wind with the
+        swarm's control parameters (a trial whose Delta_d is larger only subscribes more cells)."""
+        from swarmd.control import ControlParams
+        from swarmd.scope import check_cell_size
+
+        params = ControlParams.from_dict(self.control, origin="control")
+        if cell_m is not None:
+            return check_cell_size(cell_m, params.delta_d_min_m, "cell_m")
+        speed = float(WorldConfig.model_validate(self.base_world).wind.speed_mps)
+        return float(params.distances(speed, self.law)[2])
+
     def agent_config(self, rid: str) -> dict:
-        return agent_config(rid, self.swarm_id, self.endpoint, self.law_name, self.control)
+        return agent_config(rid, self.swarm_id, self.endpoint, self.law_name, self.control,
+                            agent={"scoped": self.scoped, "cell_m": self.cell_m})
 
     def kill_agent(self, rid: str, sig=None) -> None:
         """Kill the process of one agent (fault tests; it takes the agents it hosts with it)."""
@@ -172,6 +187,9 @@ class SimSwarm:
         if bad:
             raise ConfigError("control", params, bad[0]["detail"])
 
+        not_primed = srv.prime()
+        if not_primed:
+            raise SwarmdError(f"agents {', '.join(sorted(not_primed))} did not answer the trial's priming round")
         rec = TrialRecorder(setup, ids, d1, wind_direction(cfg), world.dt)
         index = {r: k for k, r in enumerate(ids)}
         while True:
@@ -207,7 +225,12 @@ class SimSwarm:
         final = np.array([poses[r] for r in sorted(poses)]).reshape(-1, 3)
         drops = max(0, self._drops_now() - getattr(self, "_drops_before", 0))  # this trial's only
         faults = sorted({f"{e['robot']}:{e['detail']}" for e in srv.events if e["kind"] == "fault"})
-        return rec.outcome(engine=self.engine, cfg=cfg, final_poses=final, region=region, trial_id=trial_id,
-                           sim_seconds=world.t, ticks=world.tick, wall0=wall0, collisions=world.stats,
-                           drops=drops, late_ticks=srv.late_ticks if late_ticks is None else late_ticks,
-                           lost=srv.lost, faults=faults, events=srv.events, world=world)
+        out = rec.outcome(engine=self.engine, cfg=cfg, final_poses=final, region=region, trial_id=trial_id,
+                          sim_seconds=world.t, ticks=world.tick, wall0=wall0, collisions=world.stats,
+                          drops=drops, late_ticks=srv.late_ticks if late_ticks is None else late_ticks,
+                          lost=srv.lost, faults=faults, events=srv.events, world=world)
+        d = srv.delivery
+        out["delivery"] = ({"states_per_agent_tick": d["heard"] / d["reports"],
+                            "neighbours_per_agent_tick": d["near"] / d["reports"], "reports": d["reports"]}
+                           if d["reports"] else None)
+        return out

@@ -1,7 +1,13 @@
 """The lockstep sim server: owns the World and the clock, serves robots over Zenoh.
 
 One tick:  publish every live robot's observation (sim/<s>/robots/<r>/obs) -> wait until every
-live robot has answered with its command for that tick (sim/<s>/robots/<r>/cmd) -> World.step.
+live robot has published its state for the tick (the server watches the swarm's states like any
+observer) -> publish the census of the tick (sim/<s>/census: how many states each cell holds) ->
+wait until every live robot has answered with its command (sim/<s>/robots/<r>/cmd) -> World.step.
+The census lets a robot whose subscriptions are scoped by cell (swarmd/scope.py) know how many
+states of the tick will reach it, so that the lockstep barrier stays exact without anyone being
+told who its neighbours are. A trial begins with a priming round (`prime`): each robot gets its
+first observation flagged, subscribes around where it stands, and answers; then tick 0 runs.
 The server never tells a robot who its neighbours are: robots exchange states among themselves on
 the swarm keys, exactly as on hardware. It does tell each robot who is in the run (the roster of
 the world, in the first observation after it changes), so that the robots' lockstep barrier
@@ -24,13 +30,14 @@ import time
 
 import zenoh
 
-from drivers.sim_protocol import decode_cmd, encode_obs
+from drivers.sim_protocol import decode_cmd_extra, encode_obs
 from sim.world import World
 from swarmd import keys
 from swarmd.bus import publisher
 from swarmd.driver import STOP, Command
 from swarmd.errors import BadMessage
 from swarmd.messages import DropCounter, pack, receive_sample
+from swarmd.peers import PeerTable
 
 log = logging.getLogger("sim.server")
 
@@ -53,6 +60,7 @@ class SimServer:
         self._cond = threading.Condition()
         self._cmds: dict[str, Command] = {}
         self._waiting_tick: int | None = None
+        self._priming = False
         self._alive: set[str] = set()
         self._dead: set[str] = set()
         #: the robots that may speak in this run (None before the first trial: anyone may announce a token)
@@ -65,13 +73,20 @@ class SimServer:
         self._event_counts: dict[tuple[str, str], int] = {}
         self.status: dict[str, dict] = {}  # latest status message per member
         self._pubs: dict[str, object] = {}
+        self._states: dict[str, tuple | None] = {}  # this tick: robot -> cell of its state (None: no cell)
+        self._seen = PeerTable("sim-server", timeout_s=5.0, drops=self.drops)  # the states' sequence rules
+        self._primed: set[str] = set()
+        #: sums over the ticks of this trial of what the robots reported with their commands
+        self.delivery = {"heard": 0, "near": 0, "reports": 0}
         self._subs = [
             session.declare_subscriber(keys.sim_cmd_all(swarm_id), self._on_cmd),
+            session.declare_subscriber(keys.state_all(swarm_id), self._on_state),
             session.declare_subscriber(keys.event_all(swarm_id), self._on_event),
             session.declare_subscriber(keys.status_all(swarm_id), self._on_status),
             session.liveliness().declare_subscriber(keys.liveliness_all(swarm_id), self._on_token, history=True),
         ]
         self._control_pub = publisher(session, keys.control(swarm_id))
+        self._census_pub = publisher(session, keys.sim_census(swarm_id))
 
     # ------------------------------------------------------------------ callbacks
     def _member(self, robot: str | None, kind: str) -> bool:
@@ -80,9 +95,28 @@ class SimServer:
             return False
         return True
 
+    def _on_state(self, sample) -> None:
+        st = receive_sample("state", sample, self.drops)
+        if st is None:
+            return
+        key = str(sample.key_expr)
+        if keys.robot_of(key) != st["robot"]:
+            self.drops.add("state:key_mismatch")
+            return
+        if not self._member(st["robot"], "state"):
+            return
+        # the robots' own sequence rules (a forged jump is refused here as by every peer)
+        if self._seen.offer(st, cell=keys.cell_of_key(key)) == "refused":
+            return
+        with self._cond:
+            if st["tick"] != self._waiting_tick or st["robot"] in self._states:
+                return  # not this tick's, or a second state of it: the first counts
+            self._states[st["robot"]] = keys.cell_of_key(key)
+            self._cond.notify_all()
+
     def _on_cmd(self, sample) -> None:
         try:
-            robot, tick, cmd = decode_cmd(sample.payload.to_bytes())
+            robot, tick, cmd, extra = decode_cmd_extra(sample.payload.to_bytes())
         except BadMessage as exc:
             self.drops.add(f"sim_cmd:{exc.cause}")
             return
@@ -95,9 +129,18 @@ class SimServer:
         if not self._member(robot, "sim_cmd"):
             return
         with self._cond:
+            if extra.get("prime"):
+                if self._priming:
+                    self._primed.add(robot)
+                    self._cond.notify_all()
+                return
             if tick != self._waiting_tick:
                 self.drops.add("sim_cmd:stale_tick")
                 return
+            if robot not in self._cmds and "heard" in extra:
+                self.delivery["heard"] += extra["heard"]
+                self.delivery["near"] += extra.get("near", 0)
+                self.delivery["reports"] += 1
             self._cmds[robot] = cmd
             self._cond.notify_all()
 
@@ -196,7 +239,9 @@ class SimServer:
             self._epoch += 1
             self.events.clear()
             self._event_counts.clear()
+            self._seen.clear()
             self.lost.clear()
+            self.delivery = {"heard": 0, "near": 0, "reports": 0}
             self.status = {r: s for r, s in self.status.items() if r in self.members}
 
     def _obs_pub(self, robot: str):
@@ -217,6 +262,38 @@ class SimServer:
         if dead:
             self._epoch += 1
 
+    def _publish_observations(self, robots, observations: dict | None, prime: bool = False) -> None:
+        roster = list(robots)
+        for r, obs in self.world.observe_all().items():
+            if observations is not None:
+                observations[r] = obs
+            members = None
+            if self._sent_epoch.get(r) != self._epoch:
+                members = roster
+                self._sent_epoch[r] = self._epoch
+            self._obs_pub(r).put(encode_obs(obs, members=members, epoch=self._epoch, prime=prime))
+
+    def prime(self, timeout_s: float | None = None) -> set[str]:
+        """A trial's priming round: every robot gets its first observation flagged "prime" (it
+        subscribes around where it stands and answers); returns the robots that did not answer."""
+        w = self.world
+        self._reap()
+        robots = w.robot_ids
+        with self._cond:
+            self._primed = set()
+            self._priming = True
+        self._publish_observations(robots, None, prime=True)
+        deadline = time.monotonic() + (self.cmd_timeout_s if timeout_s is None else timeout_s)
+        with self._cond:
+            while True:
+                missing = {r for r in robots if r not in self._primed and r not in self._dead}
+                left = deadline - time.monotonic()
+                if not missing or left <= 0:
+                    break
+                self._cond.wait(min(left, 0.5))
+            self._priming = False
+        return missing
+
     def tick(self, observations: dict | None = None) -> dict[str, Command]:
         """Run one lockstep tick; returns the commands applied. `observations`, if given, is filled
         with the observation each robot was sent (for logging)."""
@@ -225,17 +302,23 @@ class SimServer:
         robots = w.robot_ids
         with self._cond:
             self._cmds = {}
+            self._states = {}
             self._waiting_tick = w.tick
-        roster = list(robots)
-        for r, obs in w.observe_all().items():
-            if observations is not None:
-                observations[r] = obs
-            members = None
-            if self._sent_epoch.get(r) != self._epoch:
-                members = roster
-                self._sent_epoch[r] = self._epoch
-            self._obs_pub(r).put(encode_obs(obs, members=members, epoch=self._epoch))
+        self._publish_observations(robots, observations)
         deadline = time.monotonic() + self.cmd_timeout_s
+        with self._cond:
+            # every live robot's state of this tick, then the census
+            while True:
+                pending = [r for r in robots if r not in self._states and r not in self._dead]
+                left = deadline - time.monotonic()
+                if not pending or left <= 0:
+                    break
+                self._cond.wait(min(left, 0.5))
+            census: dict = {}
+            for cell in self._states.values():
+                if cell is not None:
+                    census[cell] = census.get(cell, 0) + 1
+        self._census_pub.put(pack("census", {"tick": w.tick, "cells": [[c[0], c[1], n] for c, n in census.items()]}))
         with self._cond:
             while True:
                 pending = [r for r in robots if r not in self._cmds and r not in self._dead]

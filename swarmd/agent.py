@@ -43,6 +43,7 @@ from swarmd.errors import ConfigError
 from swarmd.heartbeat import HeartbeatMonitor
 from swarmd.messages import FAULT_HEARTBEAT_LOST, FAULT_NO_POSE_FIX, DropCounter, pack, receive_sample
 from swarmd.peers import PeerTable
+from swarmd.scope import MARGIN_M, Scope, cell_of, check_cell_size
 from swarmd.sdnotify import WatchdogFeeder, notify
 
 log = logging.getLogger("swarmd.agent")
@@ -109,6 +110,17 @@ class Agent:
         self.estopped = False
         self.stopping = threading.Event()
         self._seq = 0
+        # scoped subscriptions (swarmd/scope.py): the cell grid, my subscribed cells, the census
+        self.scoped = bool(cfg.agent.scoped)
+        self.cell_m = check_cell_size(cfg.agent.cell_m if cfg.agent.cell_m is not None else self.params.delta_d_min_m,
+                                      self.params.delta_d_min_m)
+        self.scope = Scope(self.cell_m)
+        self._cell_subs: dict = {}  # cell -> subscriber
+        self._cell_pubs: OrderedDict = OrderedDict()  # cell -> publisher of my state there
+        self._state_cell: tuple[int, int] | None = None  # the cell my last state went to
+        self._census: dict[int, dict] = {}
+        self._census_cond = threading.Condition()
+        self.delivery = {"heard": 0, "near": 0, "ticks": 0}  # states received / neighbours, per tick summed
         self._loops = 0
         self.overruns = 0
         self._last_loop = time.monotonic()
@@ -148,11 +160,15 @@ class Agent:
         s = self.session
         if self.driver is None:
             self.driver = make_driver(self.cfg.driver, s, self.swarm, self.robot, self.drops)
-        self._pub_state = publisher(s, keys.state(self.swarm, self.robot))
         self._pub_event = publisher(s, keys.event(self.swarm, self.robot))
         self._pub_status = publisher(s, keys.status(self.swarm, self.robot), drop=True)
         self._pub_ack = publisher(s, keys.ack(self.swarm, self.robot), high=True)
-        self._subs.append(s.declare_subscriber(keys.state_all(self.swarm), self._on_state))
+        if self.scoped:
+            if self.driver.lockstep:
+                self._subs.append(s.declare_subscriber(keys.sim_census(self.swarm), self._on_census))
+        else:
+            self._pub_state = publisher(s, keys.state(self.swarm, self.robot))
+            self._subs.append(s.declare_subscriber(keys.state_all(self.swarm), self._on_state))
         self._subs.append(s.declare_subscriber(keys.control(self.swarm), self._on_control))
         self._subs.append(s.declare_subscriber(keys.robot_control(self.swarm, self.robot), self._on_control))
         self._subs.append(
@@ -227,13 +243,14 @@ class Agent:
             self.event("shutdown", "")
         except Exception:
             pass
-        for ent in [*self._subs, self._token]:
+        for ent in [*self._subs, *self._cell_subs.values(), *self._cell_pubs.values(), self._token]:
             try:
                 if ent is not None:
                     ent.undeclare()
             except Exception:
                 pass
         self._subs, self._token = [], None
+        self._cell_subs, self._cell_pubs = {}, {}
         if self.driver is not None:
             self.driver.close()
         if self._own_session and self.session is not None:
@@ -248,10 +265,22 @@ class Agent:
         st = receive_sample("state", sample, self.drops)
         if st is None:
             return
-        if keys.robot_of(str(sample.key_expr)) != st["robot"]:
+        key = str(sample.key_expr)
+        if keys.robot_of(key) != st["robot"]:
             self.drops.add("state:key_mismatch")  # a robot may only speak for itself
             return
-        self.peers.update(st)
+        self.peers.update(st, cell=keys.cell_of_key(key))
+
+    def _on_census(self, sample) -> None:
+        msg = receive_sample("census", sample, self.drops)
+        if msg is None:
+            return
+        tick, cells = msg["tick"], msg["cells"]
+        with self._census_cond:
+            self._census[tick] = cells
+            while len(self._census) > 8:  # keep the newest few ticks
+                del self._census[min(self._census)]
+            self._census_cond.notify_all()
 
     def _on_token(self, sample) -> None:
         robot = keys.robot_of(str(sample.key_expr))
@@ -409,7 +438,19 @@ class Agent:
             "gas": float(obs.gas) if math.isfinite(obs.gas) else 0.0,
             "detection": bool(obs.detection),
         }
-        self._pub_state.put(pack("state", body))
+        payload = pack("state", body)
+        if not self.scoped:
+            self._pub_state.put(payload)
+            return
+        cell = cell_of(float(obs.pose[0]), float(obs.pose[1]), self.cell_m)
+        self._state_cell = cell
+        pub = self._cell_pubs.get(cell)
+        if pub is None:
+            if len(self._cell_pubs) >= 8:  # keep the publishers of the last few cells stood in
+                old_cell = next(iter(self._cell_pubs))
+                self._cell_pubs.pop(old_cell).undeclare()
+            pub = self._cell_pubs[cell] = publisher(self.session, keys.state_in_cell(self.swarm, self.robot, cell))
+        pub.put(payload)
 
     def _publish_status(self, force: bool = False) -> None:
         now = time.monotonic()
@@ -536,6 +577,9 @@ class Agent:
                         flush()
                     self._detecting = self._holding = self._had_peers = False
                     self._last_t = None
+                    self.delivery = {"heard": 0, "near": 0, "ticks": 0}
+                    with self._census_cond:
+                        self._census.clear()
                     self.event("reset", trial)
             if msg.get("id") is not None:
                 self._send_ack(self.ledger.finish(msg["id"], self._ack_body(msg["id"], cmd, ok, detail)))
@@ -633,6 +677,9 @@ class Agent:
             d.stop()
             self._set_faults((exc.cause,) + self._agent_faults(time.monotonic()))
             return None
+        if d.lockstep and obs.extra.get("prime"):
+            self._prime(obs)
+            return obs
         now = time.monotonic()
         period = 1.0 / self.settings.rate_hz
         if not d.lockstep and now - self._last_loop > self.settings.overrun_factor * period and self._loops:
@@ -682,6 +729,8 @@ class Agent:
             d.stop()
         elif self._moving_allowed:
             cmd, _diag = self.controller.step(obs, nb, dt)
+        self._count_delivery(n_peers, len(ids))
+        self._rescope(obs.pose, delta_d)  # before acting: in lockstep the server hears our subscriptions first
         try:
             with self._act_lock:
                 d.act(STOP if self.estopped else cmd)
@@ -699,15 +748,79 @@ class Agent:
         return obs
 
     def _lockstep_barrier(self, obs: Observation) -> None:
-        """Wait for this tick's states of exactly the run's members the world holds (the roster the
-        sim server sends), or, without a roster, for swarm_size - 1 peers."""
+        """Wait for this tick's states.
+
+        Scoped (the default): the sim server's census of the tick says how many states were
+        published in each cell; wait for all of them in the cells subscribed before this tick
+        (those the router surely knew of when the peers published). Unscoped: wait for exactly
+        the run's members the world holds (the roster the sim server sends), or, without a roster,
+        for swarm_size - 1 peers."""
         members = obs.extra.get("members") if isinstance(obs.extra, dict) else None
-        if members is not None:
-            if self.peers.members != frozenset(members):
-                self.peers.set_members(members)
-            self.peers.wait_tick(obs.tick, members, self.settings.lockstep_peer_wait_s)
+        if members is not None and self.peers.members != frozenset(members):
+            self.peers.set_members(members)
+        wait = self.settings.lockstep_peer_wait_s
+        if self.scoped:
+            deadline = time.monotonic() + wait
+            census = self._wait_census(obs.tick, wait)
+            if census is None:
+                self.drops.add("census:missing")
+                return
+            expected = {c: n for c, n in census.items() if c in self.scope.cells}
+            if self._state_cell in expected:
+                expected[self._state_cell] -= 1  # my own state is counted there
+            self.peers.wait_cells(obs.tick, expected, max(0.0, deadline - time.monotonic()))
+        elif members is not None:
+            self.peers.wait_tick(obs.tick, members, wait)
         else:
-            self.peers.wait_tick(obs.tick, max(0, int(obs.swarm_size or 0) - 1), self.settings.lockstep_peer_wait_s)
+            self.peers.wait_tick(obs.tick, max(0, int(obs.swarm_size or 0) - 1), wait)
+
+    def _wait_census(self, tick: int, timeout_s: float) -> dict | None:
+        deadline = time.monotonic() + timeout_s
+        with self._census_cond:
+            while tick not in self._census:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self._census_cond.wait(left)
+            return self._census[tick]
+
+    def _rescope(self, pose, delta_d: float) -> None:
+        """Subscribe to every cell within Delta_d + margin of where the robot is (swarmd/scope.py),
+        forget the cells left behind (with hysteresis)."""
+        if not self.scoped or self.session is None:
+            return
+        add, drop = self.scope.update(float(pose[0]), float(pose[1]), float(delta_d) + MARGIN_M)
+        for c in drop:
+            sub = self._cell_subs.pop(c, None)
+            if sub is not None:
+                try:
+                    sub.undeclare()
+                except Exception:
+                    pass
+        for c in sorted(add):
+            self._cell_subs[c] = self.session.declare_subscriber(keys.state_cell(self.swarm, c), self._on_state)
+
+    def _prime(self, obs: Observation) -> None:
+        """A priming observation (lockstep, before a trial's first tick): subscribe around where the
+        robot stands, then answer, so that the first tick's states all reach their neighbours."""
+        members = obs.extra.get("members")
+        if members is not None and self.peers.members != frozenset(members):
+            self.peers.set_members(members)
+        speed = float(np.hypot(*obs.wind)) if np.all(np.isfinite(obs.wind)) else 0.0
+        self._rescope(obs.pose, self.controller.delta_d_m(speed))
+        answer = getattr(self.driver, "answer_prime", None)
+        if answer is not None:
+            answer()
+
+    def _count_delivery(self, heard: int, near: int) -> None:
+        """States received this period (from peers) and how many were neighbours within Delta_d:
+        summed for the trial, and told to a lockstep driver (the sim server averages them)."""
+        self.delivery["heard"] += int(heard)
+        self.delivery["near"] += int(near)
+        self.delivery["ticks"] += 1
+        report = getattr(self.driver, "report_delivery", None)
+        if report is not None:
+            report(int(heard), int(near))
 
     def run(self) -> None:
         timeout = 0.2 if self.driver.lockstep else self.settings.stale_sensor_s

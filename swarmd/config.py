@@ -22,6 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from swarmd.control.params import ControlParams
 from swarmd.driver import validate_driver_table
+from swarmd.scope import check_cell_size
 from swarmd.errors import ConfigError, config_error
 from swarmd.files import read_text
 from swarmd.keys import check_id
@@ -78,6 +79,13 @@ class AgentSettings(BaseModel):
     clock_skew_max_s: float = Field(default=2.0, ge=0)
     #: a driver that fails to open is retried this often (s); meanwhile the agent is up, degraded
     driver_retry_s: float = Field(default=2.0, gt=0, le=60)
+    #: subscribe to the peers' states by cell (swarmd/scope.py: Zenoh delivers only the
+    #: neighbourhood's states); false: every robot's state, as protocol 2 agents did
+    scoped: bool = True
+    #: the side (m) of the world-fixed grid of cells states are published under; the same for every
+    #: robot of a swarm. At least Delta_d's smallest value (control.delta_d_m); unset: that value.
+    #: At most 10 km (a grid coarser than any arena is one cell: scoping off in effect).
+    cell_m: float | None = Field(default=None, gt=0, le=10_000)
 
     @field_validator("heartbeat_timeout_s")
     @classmethod
@@ -137,7 +145,9 @@ def load_config_dict(data: Any, origin: str = "config") -> AgentConfig:
     except ValidationError as exc:
         raise config_error(exc, data) from None
     validate_driver_table(cfg.driver)
-    cfg.control_params()  # validate the control table against the law now, not at the first tick
+    params = cfg.control_params()  # validate the control table against the law now, not at the first tick
+    if cfg.agent.cell_m is not None:
+        check_cell_size(cfg.agent.cell_m, params.delta_d_min_m)
     return cfg
 
 

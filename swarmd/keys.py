@@ -8,9 +8,10 @@ from __future__ import annotations
 import re
 
 #: 2: acknowledged control (`id`, robots/<r>/ack), the dead-man heartbeat, acknowledged pose fixes,
-#: richer status (docs/protocol.md, "Changes"). Messages keep schema version 1: every change is
-#: an added optional field, a new key or a new event kind.
-PROTOCOL_VERSION = 2
+#: richer status (docs/protocol.md, "Changes"). 3: states published under the cell the robot
+#: stands in (.../state/<cx>/<cy>), subscribed by cell; the lockstep census. Messages keep schema
+#: version 1: every change is an added optional field, a new key or a new event kind.
+PROTOCOL_VERSION = 3
 
 #: robot and swarm ids: one key chunk
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
@@ -30,11 +31,39 @@ def robot_root(swarm: str, robot: str) -> str:
 
 
 def state(swarm: str, robot: str) -> str:
+    """A robot's state without a cell (protocol 2 agents, and tools that do not know the cell)."""
     return f"{robot_root(swarm, robot)}/state"
 
 
+def state_in_cell(swarm: str, robot: str, cell: tuple[int, int]) -> str:
+    """A robot's state, published under the cell it stands in (swarmd/scope.py)."""
+    return f"{robot_root(swarm, robot)}/state/{int(cell[0])}/{int(cell[1])}"
+
+
+def state_cell(swarm: str, cell: tuple[int, int]) -> str:
+    """Every robot's state published in one cell: what an agent subscribes to."""
+    return f"swarm/{swarm}/robots/*/state/{int(cell[0])}/{int(cell[1])}"
+
+
+def state_own(swarm: str, robot: str) -> str:
+    """Every key a robot's state may take (with or without a cell): for access control."""
+    return f"{robot_root(swarm, robot)}/state/**"
+
+
 def state_all(swarm: str) -> str:
-    return f"swarm/{swarm}/robots/*/state"
+    """Every robot's state in every cell, and states without a cell: one wildcard for observers."""
+    return f"swarm/{swarm}/robots/*/state/**"
+
+
+def cell_of_key(key: str) -> tuple[int, int] | None:
+    """The cell of a key 'swarm/<s>/robots/<r>/state/<cx>/<cy>', or None."""
+    parts = str(key).split("/")
+    if len(parts) == 7 and parts[4] == "state":
+        try:
+            return int(parts[5]), int(parts[6])
+        except ValueError:
+            return None
+    return None
 
 
 def liveliness(swarm: str, robot: str) -> str:
@@ -114,6 +143,11 @@ def sim_cmd(swarm: str, robot: str) -> str:
 
 def sim_cmd_all(swarm: str) -> str:
     return f"sim/{swarm}/robots/*/cmd"
+
+
+def sim_census(swarm: str) -> str:
+    """Lockstep: after every member's state of a tick, how many states each cell holds."""
+    return f"sim/{swarm}/census"
 
 
 def sim_control(swarm: str) -> str:

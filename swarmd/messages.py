@@ -23,7 +23,7 @@ from swarmd.keys import ID_PATTERN
 
 SCHEMA_VERSION = 1
 #: Larger payloads are dropped before unpacking (a state is ~150 B, a sim observation ~3 KB).
-MAX_PAYLOAD = {"sim_obs": 64 * 1024, "default": 8 * 1024}
+MAX_PAYLOAD = {"sim_obs": 64 * 1024, "census": 64 * 1024, "default": 8 * 1024}
 
 EVENT_KINDS = (
     "detection", "detection_lost", "fault", "fault_cleared", "estop", "start", "stop", "reset", "params",
@@ -316,8 +316,27 @@ def _pose_fix(d: dict) -> dict:
             "id": field_token(d, "id", required=False), "source": field_token(d, "source", required=False)}
 
 
+#: the most cells a census may list
+MAX_CENSUS_CELLS = 4096
+
+
+def _census(d: dict) -> dict:
+    cells = d.get("cells")
+    if not isinstance(cells, list) or len(cells) > MAX_CENSUS_CELLS:
+        raise BadMessage("bad_field", "cells must be a list of [cx, cy, n]")
+    out = {}
+    for item in cells:
+        if (not isinstance(item, list) or len(item) != 3
+                or not all(isinstance(v, int) and not isinstance(v, bool) for v in item)
+                or item[2] < 0 or max(abs(item[0]), abs(item[1])) > 2**40):
+            raise BadMessage("bad_field", "cells must be a list of [cx, cy, n]")
+        out[(item[0], item[1])] = item[2]
+    return {"tick": field_int(d, "tick", lo=0), "cells": out}
+
+
 VALIDATORS: dict[str, Callable[[dict], dict]] = {
     "state": _state,
+    "census": _census,
     "event": _event,
     "control": _control,
     "status": _status,

@@ -38,6 +38,7 @@ class Peer:
     robot: str
     state: dict  # the validated state message (swarmd.messages field checkers)
     received: float  # time.monotonic() at receipt
+    cell: tuple[int, int] | None = None  # the cell its state was published in (scoped keys)
 
 
 class _BoundedSet:
@@ -101,14 +102,19 @@ class PeerTable:
         return self._members is None or robot in self._members
 
     # ---- writers (Zenoh callback threads)
-    def update(self, state: dict, now: float | None = None) -> bool:
-        """Store a peer's state; returns True when the robot is new to the table."""
+    def update(self, state: dict, now: float | None = None, cell: tuple[int, int] | None = None) -> bool:
+        """Store a peer's state (and the cell it came from); returns True when the robot is new."""
+        return self.offer(state, now, cell) == "new"
+
+    def offer(self, state: dict, now: float | None = None, cell: tuple[int, int] | None = None) -> str:
+        """Store a peer's state if the sequence rules take it: "new" (a robot not in the table),
+        "updated", or "refused" (counted by cause)."""
         robot = state["robot"]
         if robot == self.self_id:
-            return False
+            return "refused"
         if not self._is_member(robot):
             self._drop("state:not_member")
-            return False
+            return "refused"
         now = time.monotonic() if now is None else now
         with self._cond:
             old = self._peers.get(robot)
@@ -117,19 +123,19 @@ class PeerTable:
                 fresh = now - old.received <= self.timeout_s
                 if seq == last and fresh:
                     self._drop("state:duplicate")
-                    return False
+                    return "refused"
                 if seq > last + MAX_SEQ_JUMP and fresh:
                     self._drop("state:seq_jump")  # a forged or corrupt sequence number
-                    return False
+                    return "refused"
                 # seq < last: a restarted agent counts again from the start; accepted
             elif len(self._peers) >= self.max_peers:
                 stalest = min(self._peers.values(), key=lambda p: p.received)
                 del self._peers[stalest.robot]
                 self._drop("state:table_full_evicted")
-            self._peers[robot] = Peer(robot, state, now)
+            self._peers[robot] = Peer(robot, state, now, cell)
             self._gone.discard(robot)
             self._cond.notify_all()
-            return old is None
+            return "new" if old is None else "updated"
 
     def token(self, robot: str, alive: bool) -> bool:
         """Liveliness change; returns True when it changed membership."""
@@ -212,6 +218,27 @@ class PeerTable:
                 have = {r for r in want if r in self._peers and self._peers[r].state["tick"] == tick}
                 missing = want - have
                 return len(have), all(r in self._gone for r in missing)
+
+        with self._cond:
+            while True:
+                n, done = count()
+                left = deadline - time.monotonic()
+                if done or left <= 0:
+                    return n
+                self._cond.wait(left)
+
+    def wait_cells(self, tick: int, expected: dict, timeout_s: float) -> int:
+        """Lockstep barrier with scoped subscriptions: block until, for every cell of `expected`
+        ({cell: states of this tick published there by peers, from the census}), that many peers'
+        states of tick `tick` from that cell are here, or the timeout passes. Returns how many are."""
+        deadline = time.monotonic() + timeout_s
+
+        def count() -> tuple[int, bool]:
+            have: dict = {}
+            for p in self._peers.values():
+                if p.state["tick"] == tick and p.cell in expected:
+                    have[p.cell] = have.get(p.cell, 0) + 1
+            return sum(have.values()), all(have.get(c, 0) >= n for c, n in expected.items())
 
         with self._cond:
             while True:

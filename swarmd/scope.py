@@ -1,15 +1,15 @@
 """Where a robot's state goes and which states it hears: a world-fixed grid of cells.
 
 A robot publishes its state under the cell it stands in (`swarm/<s>/robots/<r>/state/<cx>/<cy>`,
-swarmd/keys.py) and subscribes to the 3 x 3 block of cells around its own. With a cell side
-L >= Delta_d, every peer within Delta_d of a robot stands in that block, wherever in its cell
-the robot is: Zenoh (the router, or the publishing peer) then delivers a robot only its
-neighbourhood's states, while an observer's one wildcard (`swarm/<s>/robots/*/state/**`) still
-sees everyone.
+swarmd/keys.py) and subscribes to every cell that holds a point within its reach: Delta_d plus a
+margin for how far it can move before its next update. With a cell side L >= Delta_d that is the
+3 x 3 (at worst 4 x 4) block around it. Zenoh (the router, or the publishing peer) then delivers
+a robot only its neighbourhood's states, while an observer's one wildcard
+(`swarm/<s>/robots/*/state/**`) still sees everyone.
 
-Hysteresis: when a robot crosses into a new cell it subscribes to the new block at once (never
-missing a neighbour) but keeps the cells it is leaving until it is `hysteresis` x L inside the new
-cell, so a robot wandering along a border does not re-declare its subscriptions every tick.
+Hysteresis: a cell needed is subscribed at once (no neighbour is ever missed), a cell no longer
+needed is kept until the robot is `hysteresis` x L beyond its reach from it, so a robot wandering
+along a border does not re-declare its subscriptions every tick.
 
 Pure functions and one small class: the agent (hardware and lockstep alike) and the batch
 engine's delivery accounting use the same rules.
@@ -27,13 +27,18 @@ Cell = tuple[int, int]
 HYSTERESIS = 0.2
 
 
-def check_cell_size(cell_m: float, max_delta_d_m: float, field: str = "agent.cell_m") -> float:
-    """A cell side no smaller than the largest Delta_d a robot can have (or a ConfigError)."""
+#: how far (m) beyond Delta_d a robot subscribes: covers its motion until the next update
+#: (0.1 m/s x 0.1 s = 1 cm at the defaults) and pose noise, with room to spare
+MARGIN_M = 0.1
+
+
+def check_cell_size(cell_m: float, delta_d_m: float, field: str = "agent.cell_m") -> float:
+    """A cell side no smaller than Delta_d (its smallest value, control.delta_d_m), or a ConfigError."""
     if isinstance(cell_m, bool) or not isinstance(cell_m, (int, float)) or not math.isfinite(cell_m):
         raise ConfigError(field, cell_m, "must be a finite number of metres")
-    if cell_m < max_delta_d_m:
-        raise ConfigError(field, cell_m, f"must be at least Delta_d ({max_delta_d_m:.3f} m at the law's lowest "
-                                         "wind): a smaller cell would hide neighbours within Delta_d")
+    if cell_m < delta_d_m:
+        raise ConfigError(field, cell_m, f"must be at least Delta_d (control.delta_d_m = {delta_d_m:g} m): "
+                                         "cells smaller than the neighbourhood multiply the subscriptions")
     return float(cell_m)
 
 
@@ -42,41 +47,43 @@ def cell_of(x: float, y: float, cell_m: float) -> Cell:
     return (math.floor(x / cell_m), math.floor(y / cell_m))
 
 
-def block(cell: Cell) -> frozenset[Cell]:
-    """The 3 x 3 cells around (and including) `cell`."""
-    cx, cy = cell
-    return frozenset((cx + dx, cy + dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1))
+def cells_within(x: float, y: float, reach: float, cell_m: float) -> frozenset[Cell]:
+    """Every cell that holds a point within `reach` of (x, y) (those the square of half-side
+    `reach` touches: 3 x 3 when reach <= cell_m / 2 + the distance to the border, 4 x 4 at worst
+    for reach <= cell_m, more for a larger reach)."""
+    x0, x1 = math.floor((x - reach) / cell_m), math.floor((x + reach) / cell_m)
+    y0, y1 = math.floor((y - reach) / cell_m), math.floor((y + reach) / cell_m)
+    return frozenset((cx, cy) for cx in range(x0, x1 + 1) for cy in range(y0, y1 + 1))
 
 
-def depth_inside(x: float, y: float, cell: Cell, cell_m: float) -> float:
-    """How far (m) a position is inside a cell, from its nearest border (negative outside)."""
+def distance_to_cell(x: float, y: float, cell: Cell, cell_m: float) -> float:
+    """Distance (m) from a point to the nearest point of a cell (0 inside it)."""
     cx, cy = cell
-    return min(x - cx * cell_m, (cx + 1) * cell_m - x, y - cy * cell_m, (cy + 1) * cell_m - y)
+    dx = max(cx * cell_m - x, 0.0, x - (cx + 1) * cell_m)
+    dy = max(cy * cell_m - y, 0.0, y - (cy + 1) * cell_m)
+    return math.hypot(dx, dy)
 
 
 class Scope:
-    """The cells one robot subscribes to, with hysteresis. `update(x, y)` returns the cells to
-    add and to drop (both empty when nothing changes)."""
+    """The cells one robot subscribes to, with hysteresis.
+
+    `update(x, y, reach)` makes sure every cell holding a point within `reach` of the robot is
+    subscribed (added at once), and forgets a cell only once it is more than reach + hysteresis x L
+    away: a robot wandering along a border keeps its subscriptions. Returns (added, dropped)."""
 
     def __init__(self, cell_m: float, hysteresis: float = HYSTERESIS):
         self.cell_m = float(cell_m)
         self.hysteresis = float(hysteresis)
         self.cells: frozenset[Cell] = frozenset()
-        self.home: Cell | None = None
         self.changes = 0  # how many times the subscription set changed
 
-    def update(self, x: float, y: float) -> tuple[frozenset[Cell], frozenset[Cell]]:
-        if not (math.isfinite(x) and math.isfinite(y)):
+    def update(self, x: float, y: float, reach: float) -> tuple[frozenset[Cell], frozenset[Cell]]:
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(reach)):
             return frozenset(), frozenset()
-        here = cell_of(x, y, self.cell_m)
-        need = block(here)
+        need = cells_within(x, y, reach, self.cell_m)
         add = need - self.cells
-        drop: frozenset[Cell] = frozenset()
-        if here != self.home and depth_inside(x, y, here, self.cell_m) >= self.hysteresis * self.cell_m:
-            drop = self.cells - need  # settled in the new cell: forget the old block
-            self.home = here
-        elif self.home is None:
-            self.home = here
+        keep_within = reach + self.hysteresis * self.cell_m
+        drop = frozenset(c for c in self.cells - need if distance_to_cell(x, y, c, self.cell_m) > keep_within)
         if add or drop:
             self.cells = (self.cells | add) - drop
             self.changes += 1

@@ -37,7 +37,7 @@ from swarmd.errors import ConfigError
 DEFAULT_CREDENTIALS = "/etc/swarmd/zenoh/credentials.txt"
 DEFAULT_TLS_DIR = "/etc/swarmd/tls"
 #: What a robot may publish under its own root, besides its token (docs/protocol.md).
-ROBOT_KEYS = (keys.state, keys.event, keys.status, keys.ack)
+ROBOT_KEYS = (keys.state_own, keys.event, keys.status, keys.ack)
 #: The supervisor's keys: control (start/stop/e-stop/params), the dead-man heartbeat, wind, pose fixes.
 SUPERVISOR_KEYS = (
     keys.control, lambda s: keys.robot_control(s, "*"), keys.heartbeat, keys.wind, lambda s: keys.pose_fix(s, "*"),

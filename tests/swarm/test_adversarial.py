@@ -21,6 +21,8 @@ from swarmd.messages import pack
 from swarmd.zenoh_config import loopback_settings, to_zenoh_config
 
 REGION = (14.6, 15.4, 19.6, 20.4)
+#: the cell (swarmd/scope.py, 1 m at 5 m/s) at the middle of REGION: every robot there hears it
+CELL = (15, 20)
 SECONDS = 12.0
 
 
@@ -88,7 +90,7 @@ def test_forged_sequence_numbers_cannot_wedge_a_swarm(swarm, clean):
         if world.tick in (20, 60):  # mid-run: seq = 2**62 for every robot, at the tick about to come
             for r in world.robot_ids:
                 x, y = world.poses()[r][:2]
-                f.put(keys.state(sid, r), _state(r, 2**62, world.tick, float(x) + 0.05, float(y)))
+                f.put(keys.state_in_cell(sid, r, CELL), _state(r, 2**62, world.tick, float(x) + 0.05, float(y)))
 
     t0 = time.monotonic()
     try:
@@ -112,7 +114,7 @@ def test_ghost_robots_and_token_churn_change_nothing(swarm, clean):
         for g in range(5):
             gid = f"ghost{g}"
             x, y = world.poses()[world.robot_ids[g % len(world.robot_ids)]][:2]
-            f.put(keys.state(sid, gid), _state(gid, world.tick + 1, world.tick, float(x) + 0.2, float(y) + 0.2))
+            f.put(keys.state_in_cell(sid, gid, CELL), _state(gid, world.tick + 1, world.tick, float(x) + 0.2, float(y) + 0.2))
         gid = f"churn{world.tick % 4}"
         if gid in tokens:
             tokens.pop(gid).undeclare()
@@ -145,7 +147,7 @@ def test_floods_are_bounded_and_counted(swarm):
                 for _ in range(200):
                     n += 1
                     rid = f"x{n}"  # ever-new robot ids
-                    s.put(keys.state(sid, rid), _state(rid, n, 0, 15.0, 20.0))
+                    s.put(keys.state_in_cell(sid, rid, CELL), _state(rid, n, 0, 15.0, 20.0))
                     s.put(keys.event(sid, "r01"), pack("event", {"robot": "r01", "t": 0.0, "kind": "detection",
                                                                  "detail": "forged"}))
                 counts["states"] += 200

@@ -13,6 +13,8 @@ from swarmd import keys
 from swarmd.zenoh_config import loopback_settings, to_zenoh_config
 
 REGION = (14.6, 15.4, 19.6, 20.4)
+#: the cell (swarmd/scope.py, 1 m at 5 m/s) at the middle of REGION: every robot there hears it
+CELL = (15, 20)
 
 
 def fuzz_payloads(rng: random.Random):
@@ -44,7 +46,7 @@ def test_fuzz_every_subscribed_key():
     with SimSwarm(3, {"wind": {"speed_mps": 5.0}}, seed=1) as swarm:
         baseline = swarm.run_trial(TrialSetup(seed=2, seconds=10, release_region=REGION))
         sid = swarm.swarm_id
-        targets = [keys.state(sid, "r01"), keys.state(sid, "intruder"), keys.control(sid),
+        targets = [keys.state_in_cell(sid, "r01", CELL), keys.state_in_cell(sid, "intruder", CELL), keys.control(sid),
                    keys.robot_control(sid, "r00"), keys.sim_obs(sid, "r02"), keys.wind(sid),
                    keys.pose_fix(sid, "r01")]
         stop = threading.Event()

@@ -13,6 +13,8 @@ from swarmd import keys
 from swarmd.zenoh_config import loopback_settings, to_zenoh_config
 
 REGION = (14.6, 15.4, 19.6, 20.4)  # compact release region downwind of the source (3, 20)
+#: the cell (swarmd/scope.py, 1 m at 5 m/s) at the middle of REGION: every robot there hears it
+CELL = (15, 20)
 
 
 def _gaps_ok(outcome, tol=0.10):
@@ -51,7 +53,7 @@ def test_hyperball_is_not_a_line(swarm3):
 def test_malformed_state_messages_are_counted_not_fatal(swarm3):
     cfg = to_zenoh_config(loopback_settings("client", connect=[swarm3.endpoint]))
     with zenoh.open(cfg) as s:
-        key = keys.state(swarm3.swarm_id, "r01")
+        key = keys.state_in_cell(swarm3.swarm_id, "r01", CELL)
         junk = [b"\xc1\xff", msgpack.packb({"v": 1, "robot": "r01"}), msgpack.packb({"v": 7}),
                 msgpack.packb({"v": 1, "robot": "r01", "seq": 10**9, "t": float("nan"), "pose": [0, 0, 0],
                                "wind": [1, 0], "gas": 0.0, "detection": False}),
