@@ -77,9 +77,11 @@ def test_a_robot_cannot_speak_for_another(pw_router, sessions):
 
     own = publish_until_matched(r1, keys.state(S, "robot01"))
     assert own.matching_status.matching
-    for key in (keys.state(S, "robot02"), keys.event(S, "robot02"), keys.status(S, "robot02"), keys.ack(S, "robot02"),
+    for key in (keys.state(S, "robot02"), keys.state_in_cell(S, "robot02", (3, -4)), keys.event(S, "robot02"),
+                keys.status(S, "robot02"), keys.ack(S, "robot02"),
                 keys.control(S), keys.heartbeat(S), keys.wind(S), keys.pose_fix(S, "robot02")):
         r1.put(key, state("robot02", x=66.0))
+    r1.put(keys.state_in_cell(S, "robot01", (3, -4)), state("robot01"))  # its own state in a cell: allowed
     fake_token = r1.liveliness().declare_token(keys.liveliness(S, "robot02"))
     real_token = r1.liveliness().declare_token(keys.liveliness(S, "robot01"))
     r1.put(keys.status(S, "robot01"), pack("status", {"robot": "robot01", "t": 0.0, "running": True, "estop": False,
@@ -91,6 +93,7 @@ def test_a_robot_cannot_speak_for_another(pw_router, sessions):
         assert not [k for k, _ in inbox.items if "robot02" in k or k.endswith(("/control", "/wind", "/heartbeat"))]
     # robot01's status reaches the supervisor (it did not under the old router-secure.json5)
     assert sup_inbox.wait_for(lambda k, p: k == keys.status(S, "robot01"))
+    assert sup_inbox.wait_for(lambda k, p: k == keys.state_in_cell(S, "robot01", (3, -4)))  # scoped own state
     assert tokens.wait_for(lambda k, p: k == keys.liveliness(S, "robot01"))
     assert keys.liveliness(S, "robot02") not in [k for k, _ in tokens.items]
     fake_token.undeclare()

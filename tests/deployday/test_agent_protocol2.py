@@ -181,7 +181,7 @@ def test_status_tells_the_truth(beating):
 def test_a_robot_without_a_pose_waits_for_its_fix(beating):
     st, cmd = beating, beating.commander
     states = []
-    sub = st.session.declare_subscriber(keys.state(SWARM, "r3"), lambda s: states.append(s))
+    sub = st.session.declare_subscriber(keys.state_own(SWARM, "r3"), lambda s: states.append(s))
     a3 = st.agent("r3", initial=False)
     try:
         wait_for(lambda: "no_pose_fix" in status(st, "r3").get("faults", []), 10, what="no_pose_fix")

@@ -17,7 +17,7 @@ def raw(body: dict) -> bytes:
 
 
 def test_protocol_version_and_new_keys():
-    assert keys.PROTOCOL_VERSION == 2
+    assert keys.PROTOCOL_VERSION == 3
     assert keys.heartbeat("lab") == "swarm/lab/heartbeat"
     assert keys.ack("lab", "r1") == "swarm/lab/robots/r1/ack"
     assert keys.robot_of(keys.ack("lab", "r1")) == "r1"
