@@ -33,7 +33,7 @@ import numpy as np
 from drivers.sim_protocol import received_angles
 from sim.config import WorldConfig
 from sim.spatial import PairCache
-from sim.trial import (TrialRecorder, TrialSetup, control_params, deep_merge, nominal_d1, place_robots, release_region,
+from sim.trial import (TrialRecorder, TrialSetup, cell_size, control_params, deep_merge, scoped_deliveries, nominal_d1, place_robots, release_region,
                        wind_direction)
 from sim.world import BatchWorld, World
 from swarmd.config import AgentSettings
@@ -78,6 +78,8 @@ class BatchEngine:
         self.laser_reach = laser_reach
         self.max_batch = max(1, int(max_batch))
         self.period = 1.0 / AgentSettings().rate_hz  # the agent's nominal control period
+        #: the cell grid the processes engine's agents would use (for the delivery counts)
+        self.cell_m = cell_size(self.control, WorldConfig.model_validate(base), self.law)
         self._peer_pairs = PairCache(skin=0.3)
         #: seconds spent per phase of a tick, summed over every tick run (bench/batch_speed.py)
         self.timings: dict[str, float] = {"observe": 0.0, "neighbours": 0.0, "brain": 0.0, "record": 0.0,
@@ -149,6 +151,7 @@ class BatchEngine:
         last_t = np.full(len(setups) * n, np.nan)
         detecting = np.zeros((len(setups), n), dtype=bool)
         outcomes: dict[int, dict] = {}
+        delivery = np.zeros((len(setups), 3))  # per trial: states, neighbours, robot-ticks (sampled)
         angles = received_angles(world.beam_angles)
         view = World.of(world) if len(setups) == 1 else None
         clock = time.perf_counter
@@ -166,7 +169,14 @@ class BatchEngine:
             t1 = clock()
             dt = control_dt(t, last_t, self.period)
             ranges = obs["ranges"].reshape(b * n, -1)
-            v, omega, state, _diag = brain_step(params, self.law, state, pose, wind, neighbours, ranges, angles, dt)
+            v, omega, state, diag = brain_step(params, self.law, state, pose, wind, neighbours, ranges, angles, dt)
+            if int(obs["tick"]) % 10 == 0:  # what scoped Zenoh would deliver, every 10th tick
+                from swarmd.scope import MARGIN_M
+
+                groups = np.repeat(np.arange(b), n)
+                heard = scoped_deliveries(pose[:, :2], groups, diag["delta_d_m"] + MARGIN_M, self.cell_m)
+                for k, s_ in enumerate(live):
+                    delivery[s_] += (heard[k * n:(k + 1) * n].sum(), diag["n_neighbours"][k * n:(k + 1) * n].sum(), n)
             last_t = t
             cmds = np.stack([v, omega], axis=-1).reshape(b, n, 2)
             tick = int(obs["tick"])
@@ -197,6 +207,10 @@ class BatchEngine:
                         collisions={"collisions_robot": int(world.collisions_robot[k]),
                                     "collisions_obstacle": int(world.collisions_obstacle[k])},
                         events=events[s], world=view)
+                    if delivery[s, 2]:
+                        outcomes[s]["delivery"] = {"states_per_agent_tick": float(delivery[s, 0] / delivery[s, 2]),
+                                                   "neighbours_per_agent_tick": float(delivery[s, 1] / delivery[s, 2]),
+                                                   "reports": int(delivery[s, 2]), "estimated": True}
                 keep = np.array([k not in done for k in range(b)])
                 if keep.any():
                     world.select(keep)

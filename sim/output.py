@@ -55,6 +55,7 @@ def summary_of(outcome: dict, seed: int) -> dict:
         "lost_robots": outcome["lost_robots"],
         "faults": outcome["faults"],
         "final_poses": outcome["final_poses"],
+        "delivery": outcome.get("delivery"),
         "sim_seconds": outcome["sim_seconds"],
         "ticks": outcome["ticks"],
         "wall_seconds": round(outcome["wall_seconds"], 3),

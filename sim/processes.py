@@ -28,7 +28,7 @@ from sim.agents import AgentProcesses, agent_config
 from sim.agents import agents_per_process as agents_per_process_of
 from sim.config import WorldConfig
 from sim.server import SimServer
-from sim.trial import (TrialRecorder, TrialSetup, deep_merge, nominal_d1, place_robots, release_region, trial_params,
+from sim.trial import (TrialRecorder, TrialSetup, cell_size, deep_merge, nominal_d1, place_robots, release_region, trial_params,
                        wind_direction)
 from sim.world import World
 from swarmd.bus import open_session
@@ -117,16 +117,7 @@ class SimSwarm:
         """Hook for the emulated-devices swarm (devices must exist before the agents open them)."""
 
     def _cell_size(self, cell_m: float | None) -> float:
-        """The swarm's cell grid (swarmd/scope.py): given, or Delta_d at the world's wind with the
-        swarm's control parameters (a trial whose Delta_d is larger only subscribes more cells)."""
-        from swarmd.control import ControlParams
-        from swarmd.scope import check_cell_size
-
-        params = ControlParams.from_dict(self.control, origin="control")
-        if cell_m is not None:
-            return check_cell_size(cell_m, params.delta_d_min_m, "cell_m")
-        speed = float(WorldConfig.model_validate(self.base_world).wind.speed_mps)
-        return float(params.distances(speed, self.law)[2])
+        return cell_size(self.control, WorldConfig.model_validate(self.base_world), self.law, cell_m)
 
     def agent_config(self, rid: str) -> dict:
         return agent_config(rid, self.swarm_id, self.endpoint, self.law_name, self.control,

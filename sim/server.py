@@ -78,6 +78,8 @@ class SimServer:
         self._primed: set[str] = set()
         #: sums over the ticks of this trial of what the robots reported with their commands
         self.delivery = {"heard": 0, "near": 0, "reports": 0}
+        #: when a list: every report as (tick, robot, heard, near) (tests compare it with the world)
+        self.delivery_log: list | None = None
         self._subs = [
             session.declare_subscriber(keys.sim_cmd_all(swarm_id), self._on_cmd),
             session.declare_subscriber(keys.state_all(swarm_id), self._on_state),
@@ -141,6 +143,8 @@ class SimServer:
                 self.delivery["heard"] += extra["heard"]
                 self.delivery["near"] += extra.get("near", 0)
                 self.delivery["reports"] += 1
+                if self.delivery_log is not None and len(self.delivery_log) < 1_000_000:
+                    self.delivery_log.append((tick, robot, extra["heard"], extra.get("near", 0)))
             self._cmds[robot] = cmd
             self._cond.notify_all()
 

@@ -103,6 +103,41 @@ def place_robots(world, setup: TrialSetup, robot_ids: list[str], region) -> None
         world.random_release(robot_ids, region, setup.min_separation_m)
 
 
+def cell_size(control: dict, cfg: WorldConfig, law: SpacingLaw, cell_m: float | None = None) -> float:
+    """The swarm's cell grid (swarmd/scope.py), the same for both engines: `cell_m` when given,
+    else Delta_d at the world's wind with the swarm's control parameters (a trial whose Delta_d
+    is larger only subscribes more cells)."""
+    from swarmd.scope import check_cell_size
+
+    params = ControlParams.from_dict(dict(control), origin="control")
+    if cell_m is not None:
+        return check_cell_size(cell_m, params.delta_d_min_m, "cell_m")
+    return float(params.distances(float(cfg.wind.speed_mps), law)[2])
+
+
+def scoped_deliveries(xy: np.ndarray, groups: np.ndarray, reach: np.ndarray, cell_m: float) -> np.ndarray:
+    """For robots at xy (R, 2) of trials `groups` (R,), how many other robots of the same trial
+    stand in the cells within `reach` (R,) of each (swarmd.scope.cells_within): the states Zenoh
+    would deliver each one under scoped subscriptions (without the hysteresis)."""
+    cx = np.floor(xy[:, 0] / cell_m).astype(np.int64)
+    cy = np.floor(xy[:, 1] / cell_m).astype(np.int64)
+    big = np.int64(1 << 21)
+    key = (groups.astype(np.int64) * big + (cx + big // 2)) * big + (cy + big // 2)
+    uniq, counts = np.unique(key, return_counts=True)
+    x0 = np.floor((xy[:, 0] - reach) / cell_m).astype(np.int64)
+    x1 = np.floor((xy[:, 0] + reach) / cell_m).astype(np.int64)
+    y0 = np.floor((xy[:, 1] - reach) / cell_m).astype(np.int64)
+    y1 = np.floor((xy[:, 1] + reach) / cell_m).astype(np.int64)
+    out = np.zeros(len(xy), dtype=np.int64)
+    for dx in range(int((x1 - x0).max()) + 1 if len(xy) else 0):
+        for dy in range(int((y1 - y0).max()) + 1):
+            ok = (x0 + dx <= x1) & (y0 + dy <= y1)
+            k = (groups.astype(np.int64) * big + (x0 + dx + big // 2)) * big + (y0 + dy + big // 2)
+            at = np.clip(np.searchsorted(uniq, k), 0, len(uniq) - 1)
+            out += np.where(ok & (uniq[at] == k), counts[at], 0)
+    return out - 1  # not itself
+
+
 def wind_direction(cfg: WorldConfig) -> np.ndarray:
     """Unit vector of the configured (mean) wind direction."""
     th = float(cfg.wind.direction_rad)
