@@ -1,11 +1,12 @@
 """The console's one way to e-stop robots: `send_estop(session, swarm, robot=None)`.
 
-Every e-stop the console sends (the web view's button today) goes through this function, so that
-pointing it at the acknowledged e-stop of protocol v2 is a change in one place. The message is a
+Every e-stop the console sends (the web view's button) goes through this function. It is the
+acknowledged e-stop of protocol 2 (swarmd.station.Commander, the same code as `swarm estop`): a
 control message `{"cmd": "estop", "id": ...}` on swarm/<s>/control (every robot) or
-swarm/<s>/robots/<r>/control (one robot), published with real-time priority. Whether it reaches
-anyone is the router's decision: under deploy/zenoh/router-secure.json5 only the supervisor
-identity may publish control, so the session must be opened with the supervisor's credentials.
+swarm/<s>/robots/<r>/control (one robot), sent at once, then re-sent to each robot that has not
+acknowledged until all have or the timeout passes. Whether it reaches anyone is the router's
+decision: under deploy/zenoh/router-secure.json5 only the supervisor identity may publish
+control, so the session must be opened with the supervisor's credentials.
 """
 
 from __future__ import annotations
@@ -13,15 +14,10 @@ from __future__ import annotations
 import secrets
 import time
 
-import zenoh
-
 from swarmd import keys
-from swarmd.bus import MSGPACK
-from swarmd.messages import pack
 
-#: How long to wait for the router to have told us about the robots' subscriptions (a session
-#: opened a moment ago may not know them yet, and would then send into the void).
-MATCH_WAIT_S = 0.5
+#: how long the e-stop is re-sent to robots that have not acknowledged it (s)
+ACK_TIMEOUT_S = 3.0
 
 
 def estop_id() -> str:
@@ -29,21 +25,17 @@ def estop_id() -> str:
     return f"estop-{int(time.time() * 1000)}-{secrets.token_hex(4)}"
 
 
-def send_estop(session, swarm: str, robot: str | None = None) -> str:
-    """E-stop every robot of `swarm` (or one `robot`); returns the control id sent."""
+def send_estop(session, swarm: str, robot: str | None = None, timeout_s: float = ACK_TIMEOUT_S):
+    """E-stop every robot of `swarm` (or one `robot`), re-sent until acknowledged; returns the
+    swarmd.station.Outcome (its `id` is the control id sent; `ok` when every robot acknowledged)."""
+    from swarmd.station import Commander
+
     keys.check_id("swarm", swarm)
     if robot is not None:
         keys.check_id("robot", robot)
-    key = keys.control(swarm) if robot is None else keys.robot_control(swarm, robot)
-    cid = estop_id()
-    payload = pack("control", {"cmd": "estop", "t": time.time(), "params": {}, "id": cid})
-    pub = session.declare_publisher(key, encoding=MSGPACK, congestion_control=zenoh.CongestionControl.BLOCK,
-                                    priority=zenoh.Priority.REAL_TIME, express=True)
+    commander = Commander(session, swarm, source="console")
     try:
-        deadline = time.monotonic() + MATCH_WAIT_S
-        while not pub.matching_status.matching and time.monotonic() < deadline:
-            time.sleep(0.01)
-        pub.put(payload)
+        return commander.control("estop", robots=None if robot is None else [robot], timeout_s=timeout_s,
+                                 cid=estop_id())
     finally:
-        pub.undeclare()
-    return cid
+        commander.close()

@@ -15,7 +15,8 @@ keeps it in a cookie), as `Authorization: Bearer ...`, or in that cookie. E-stop
 JSON POSTs, which a page from another site cannot send without the browser asking first, and
 requests naming another host (DNS rebinding) are refused.
 
-The e-stop goes out through `swarmd.cli.emergency.send_estop` on the view's own session: under
+The e-stop goes out through `swarmd.cli.emergency.send_estop` (acknowledged, re-sent until every
+robot acknowledges, like `swarm estop`) on the view's own session: under
 deploy/zenoh/router-secure.json5 open it with the supervisor's credentials, or the router drops
 it. `--foxglove` also serves Foxglove's live WebSocket protocol (port --foxglove-port, 8765) with
 the channels of `swarm record`, on 127.0.0.1 only (that protocol has no access token).
@@ -172,8 +173,10 @@ class LiveModel:
     def estop(self, robot: str | None) -> dict:
         if robot is not None and robot not in self.view.robots:
             raise ConfigError("robot", robot, f"not a robot of swarm {self.view.swarm}")
-        cid = send_estop(self.session, self.view.swarm, robot)
-        sent = {"id": cid, "robot": robot, "wall": time.time()}
+        outcome = send_estop(self.session, self.view.swarm, robot)
+        sent = {"id": outcome.id, "robot": robot, "wall": time.time(),
+                "acknowledged": sorted(r for r, a in outcome.acks.items() if a is not None),
+                "not_acknowledged": sorted(r for r, a in outcome.acks.items() if a is None)}
         self.estops.append(sent)
         return sent
 

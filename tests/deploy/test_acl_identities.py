@@ -112,8 +112,8 @@ def test_supervisor_commands_reach_the_robots_and_an_observers_estop_reaches_no_
     try:
         # the observer's e-stop, to everyone and to one robot, then its (allowed) subscriber
         # declaration as a sentinel that the router handles after the denied puts
-        send_estop(observer, S)
-        send_estop(observer, S, "robot01")
+        send_estop(observer, S, timeout_s=0.3).id
+        send_estop(observer, S, "robot01", timeout_s=0.3).id
         observer.declare_subscriber(f"swarm/{S}/probe", lambda s: None)
         probe = publish_until_matched(supervisor, f"swarm/{S}/probe")  # matched: the router has handled it
         assert probe.matching_status.matching
@@ -122,8 +122,8 @@ def test_supervisor_commands_reach_the_robots_and_an_observers_estop_reaches_no_
             assert inbox.wait_for(lambda k, p: p == b"sentinel")
             assert not [k for k, _ in inbox.items if k.endswith("/control")], "an observer's e-stop got through"
 
-        cid = send_estop(supervisor, S)
-        one = send_estop(supervisor, S, "robot02")
+        cid = send_estop(supervisor, S, timeout_s=0.3).id
+        one = send_estop(supervisor, S, "robot02", timeout_s=0.3).id
         for key, payload in ((keys.heartbeat(S), b"hb"), (keys.wind(S), b"wind"), (keys.pose_fix(S, "robot01"), b"fix")):
             supervisor.put(key, payload)
         for r, inbox in inboxes.items():
@@ -250,7 +250,7 @@ def test_mtls_identities_are_bound_to_their_keys_by_certificate_name(pki, tmp_pa
     assert own.matching_status.matching
     r1.put(keys.state(S, "robot02"), state("robot02", 66.0))
     r1.put(keys.event(S, "robot02"), b"forged")
-    send_estop(obs, S)
+    send_estop(obs, S, timeout_s=0.3).id
     obs.declare_subscriber(f"swarm/{S}/probe", lambda s: None)
     own.put(state("robot01"))  # sentinel of robot01's puts
     probe = publish_until_matched(sup, f"swarm/{S}/probe")  # the observer's declaration has been handled
@@ -259,5 +259,5 @@ def test_mtls_identities_are_bound_to_their_keys_by_certificate_name(pki, tmp_pa
     assert inbox.wait_for(lambda k, p: k == keys.state(S, "robot01"))
     assert inbox.wait_for(lambda k, p: p == b"sentinel")
     assert not [k for k, _ in inbox.items if k in (keys.state(S, "robot02"), keys.event(S, "robot02"), keys.control(S))]
-    cid = send_estop(sup, S)
+    cid = send_estop(sup, S, timeout_s=0.3).id
     assert inbox.wait_for(lambda k, p: k == keys.control(S) and msgpack.unpackb(p)["id"] == cid)
