@@ -86,7 +86,7 @@ def one_processes(n: int, seconds: float, beams: int) -> dict:
     from sim.trial import TrialSetup
 
     t0 = time.monotonic()
-    with SimSwarm(n, world_for(n, beams), seed=1) as swarm:
+    with SimSwarm(n, world_for(n, beams), seed=1, agents_per_process="auto") as swarm:
         start_s = time.monotonic() - t0
         t1 = time.perf_counter()
         out = swarm.run_trial(TrialSetup(seed=1, seconds=seconds, record_trajectory=False))
