@@ -24,10 +24,19 @@ import sys
 import time
 
 
-def world_for(n: int, beams: int = 32) -> dict:
+def world_for(n: int, beams: int = 32, layout: str = "square") -> tuple[dict, tuple | None]:
+    """(world, release region): "square" is the default release (a compact square of side
+    0.4 sqrt(N) m: about six robots per square metre, everyone's Delta_d crowded); "front" a
+    cross-wind strip 1 m deep at 0.5 m spacing (a deployed line: the density of a swarm at work)."""
+    if layout == "front":
+        length = 0.5 * n
+        height = length + 10.0
+        return ({"arena": {"width_m": 40.0, "height_m": height}, "wind": {"speed_mps": 5.0},
+                 "plume": {"model": "gaussian", "source_xy": [1.0, height / 2]}, "laser": {"beams": beams}},
+                (20.0, 21.0, 5.0, 5.0 + length))
     side = max(30.0, 4.0 * math.sqrt(n))
-    return {"arena": {"width_m": side, "height_m": side}, "wind": {"speed_mps": 5.0},
-            "plume": {"model": "gaussian", "source_xy": [1.0, side / 2]}, "laser": {"beams": beams}}
+    return ({"arena": {"width_m": side, "height_m": side}, "wind": {"speed_mps": 5.0},
+             "plume": {"model": "gaussian", "source_xy": [1.0, side / 2]}, "laser": {"beams": beams}}, None)
 
 
 def rss_mb() -> float:
@@ -50,13 +59,14 @@ def numpy_floor_ms(n: int, repeat: int = 200) -> float:
     return (time.perf_counter() - t0) / repeat * 1e3
 
 
-def one_batch(n: int, seconds: float, beams: int) -> dict:
+def one_batch(n: int, seconds: float, beams: int, layout: str = "square") -> dict:
     from sim.batch import BatchEngine
     from sim.trial import TrialSetup
 
     base = rss_mb()
-    engine = BatchEngine(n, world_for(n, beams))
-    setup = TrialSetup(seed=1, seconds=seconds, record_trajectory=False)
+    world, region = world_for(n, beams, layout)
+    engine = BatchEngine(n, world)
+    setup = TrialSetup(seed=1, seconds=seconds, record_trajectory=False, release_region=region, min_separation_m=0.3)
     half = {}
 
     def progress(world):
@@ -73,7 +83,7 @@ def one_batch(n: int, seconds: float, beams: int) -> dict:
     second_ticks = tm["ticks"] - half["timings"]["ticks"]
     tick_ms = wall / ticks * 1e3
     steady_ms = (t0 + wall - half["t"]) / second_ticks * 1e3
-    return {"engine": "batch", "robots": n, "beams": beams, "ticks": ticks, "wall_s": round(wall, 2),
+    return {"engine": "batch", "layout": layout, "robots": n, "beams": beams, "ticks": ticks, "wall_s": round(wall, 2),
             "ms_per_tick": round(tick_ms, 3), "steady_ms_per_tick": round(steady_ms, 3),
             "realtime_factor": round(100.0 / tick_ms, 1), "steady_realtime_factor": round(100.0 / steady_ms, 1),
             "phases_ms_steady": {k: round(v / second_ticks * 1e3, 3) for k, v in second.items()},
@@ -81,23 +91,26 @@ def one_batch(n: int, seconds: float, beams: int) -> dict:
             "mb_per_robot": round((rss_mb() - base) / n, 4), "established_s": out["time_to_formation_s"]}
 
 
-def one_processes(n: int, seconds: float, beams: int) -> dict:
+def one_processes(n: int, seconds: float, beams: int, layout: str = "square") -> dict:
     from sim.processes import SimSwarm
     from sim.trial import TrialSetup
 
     t0 = time.monotonic()
-    with SimSwarm(n, world_for(n, beams), seed=1, agents_per_process="auto") as swarm:
+    world, region = world_for(n, beams, layout)
+    with SimSwarm(n, world, seed=1, agents_per_process="auto") as swarm:
         start_s = time.monotonic() - t0
         t1 = time.perf_counter()
-        out = swarm.run_trial(TrialSetup(seed=1, seconds=seconds, record_trajectory=False))
+        out = swarm.run_trial(TrialSetup(seed=1, seconds=seconds, record_trajectory=False, release_region=region,
+                                         min_separation_m=0.3))
         wall = time.perf_counter() - t1
     tick_ms = wall / out["ticks"] * 1e3
-    return {"engine": "processes", "robots": n, "beams": beams, "ticks": out["ticks"], "start_s": round(start_s, 1),
+    return {"engine": "processes", "layout": layout, "robots": n, "beams": beams, "ticks": out["ticks"],
+            "start_s": round(start_s, 1),
             "wall_s": round(wall, 2), "ms_per_tick": round(tick_ms, 2), "realtime_factor": round(100.0 / tick_ms, 2)}
 
 
-def run_child(kind: str, n: int, seconds: float, beams: int) -> dict:
-    r = subprocess.run([sys.executable, "-m", "bench.batch_speed", "--child", kind, str(n), str(seconds), str(beams)],
+def run_child(kind: str, n: int, seconds: float, beams: int, layout: str) -> dict:
+    r = subprocess.run([sys.executable, "-m", "bench.batch_speed", "--child", kind, str(n), str(seconds), str(beams), layout],
                        capture_output=True, text=True)
     if r.returncode != 0:
         raise SystemExit(f"{kind} {n} robots failed: {r.stderr[-2000:]}")
@@ -111,19 +124,21 @@ def main(argv=None) -> int:
     ap.add_argument("--beams", type=int, default=32)
     ap.add_argument("--processes", type=int, nargs="*", default=[10, 100],
                     help="sizes also run on the processes engine (default 10 100)")
-    ap.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
+    ap.add_argument("--layout", choices=["square", "front"], default="square",
+                    help="square: the default compact release; front: a deployed cross-wind line")
+    ap.add_argument("--child", nargs=5, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
-        kind, n, seconds, beams = args.child
+        kind, n, seconds, beams, layout = args.child
         fn = one_batch if kind == "batch" else one_processes
-        print(json.dumps(fn(int(n), float(seconds), int(beams))))
+        print(json.dumps(fn(int(n), float(seconds), int(beams), layout)))
         return 0
     rows = []
     for n in args.robots:
-        rows.append(run_child("batch", n, args.seconds, args.beams))
+        rows.append(run_child("batch", n, args.seconds, args.beams, args.layout))
         print(json.dumps(rows[-1]), flush=True)
         if n in (args.processes or []):
-            rows.append(run_child("processes", n, min(args.seconds, 20.0), args.beams))
+            rows.append(run_child("processes", n, min(args.seconds, 20.0), args.beams, args.layout))
             print(json.dumps(rows[-1]), flush=True)
     print(f"\n{'robots':>7} {'engine':>10} {'ms/tick':>9} {'steady':>8} {'x real time':>11} {'floor ms':>9} {'MB/robot':>9}")
     for r in rows:

@@ -281,10 +281,12 @@ class BatchWorld:
         self._insert_many([rid for rid in ids if rid not in self._ids])
         moving = set(ids)
         for b in range(self.trials):
-            fixed = np.array([self.pose[b, i, :2] for i, r in enumerate(self._ids) if r not in moving]).reshape(-1, 2)
+            still = np.array([r not in moving for r in self._ids], dtype=bool)
+            fixed = self.pose[b, still, :2].reshape(-1, 2)
             placed = self._release_trial(b, len(ids), regions[b], sep, fixed)
+            index = {r: i for i, r in enumerate(self._ids)}
             for rid, p in zip(ids, placed):
-                i = self.index(rid)
+                i = index[rid]
                 self.pose[b, i] = p
                 self.vel[b, i] = 0.0
         self._touching_obstacle[:] = False
