@@ -5,8 +5,11 @@ released, what is recorded each tick, and the outcome.
     setup = TrialSetup(seed=7, time_limit_s=60)        # a detection trial (the supervisor)
 
 A trial ends after `seconds` of sim time when given; otherwise it is a detection trial: it waits
-until the formation is established (the formation's own rule, swarmd.control.formations), then
-gives the swarm `time_limit_s` to detect the plume. Both engines (sim/processes.py: agent
+until the formation is established (swarmd.control.formations), then gives the swarm
+`time_limit_s` to detect the plume, and judges that window by every rule of swarmd.rules (fused
+eqs 3 and 6, per-robot eq 4, any-robot); `rule` names the one that decides
+`detected_within_limit`. With `virtual_sources` and the stateless Gaussian plume, the recorded
+formation is also scored against a grid of virtual sources around the release point (below). Both engines (sim/processes.py: agent
 processes over Zenoh; sim/batch.py: arrays in one process) build the robots' control parameters
 with `control_params`, release them with `release_region`, feed `TrialRecorder` every tick and
 report `TrialRecorder.outcome`, so a trial means the same whichever engine ran it.
@@ -24,10 +27,17 @@ import numpy as np
 from sim.config import WorldConfig
 from swarmd.control import ControlParams, formations
 from swarmd.control.formations import EstablishLimits, EstablishmentDetector
+from swarmd.control.frames import cross_axis
 from swarmd.control.metrics import formation_error
 from swarmd.errors import ConfigError
 from swarmd.law import SpacingLaw
+from swarmd.rules import DetectionWindow, check_rule, check_s_th, decide_rates
+from swarmd.science.coverage import DEFAULT_S_TH
 
+#: seconds between the formation samples a virtual-source score averages over
+VIRTUAL_SAMPLE_S = 1.0
+#: the most virtual sources one trial is scored against
+MAX_VIRTUAL_SOURCES = 20_000
 
 
 @dataclass
@@ -51,9 +61,21 @@ class TrialSetup:
     control: dict = field(default_factory=dict)  # extra ControlParams fields for this trial
     #: when the formation counts as established (EstablishLimits fields)
     established: dict = field(default_factory=dict)
+    #: the rule of swarmd.rules that decides detected_within_limit ("fused", "per-robot", "any-robot")
+    rule: str = "any-robot"
+    #: the probability threshold S_th of the fused and per-robot rules
+    s_th: float = DEFAULT_S_TH
+    #: score the recorded formation against virtual sources (Gaussian plume, steady wind):
+    #: {"anchor": [x, y], "upwind_m": [lo, hi], "crosswind_m": [lo, hi], "spacing_m": h}: a grid of
+    #: sources at spacing h over that region of the wind frame around the anchor (the release point)
+    virtual_sources: dict | None = None
 
     def check(self) -> None:
         formations.get(self.formation, "formation")
+        self.rule = check_rule(self.rule, "rule")
+        check_s_th(self.s_th, "s_th")
+        if self.virtual_sources is not None:
+            virtual_grid(self.virtual_sources, np.array([1.0, 0.0]))
         if self.initial_poses is not None:
             poses = np.asarray(self.initial_poses, dtype=float)
             if poses.ndim != 2 or poses.shape[1] != 3 or not np.all(np.isfinite(poses)):
@@ -180,10 +202,67 @@ def release_region(cfg: WorldConfig, n: int) -> tuple[float, float, float, float
     return (cx - s, cx + s, cy - s, cy + s)
 
 
+def virtual_grid(spec: dict, wind_dir) -> tuple[np.ndarray, np.ndarray]:
+    """(world positions (K, 2), wind-frame offsets (K, 2) [upwind, across]) of the virtual sources
+    `spec` names (TrialSetup.virtual_sources): cell centres of a grid of side spacing_m over
+    upwind_m x crosswind_m, relative to the anchor, in the frame of `wind_dir`."""
+    try:
+        anchor = np.asarray(spec["anchor"], dtype=float).reshape(2)
+        up = [float(v) for v in spec["upwind_m"]]
+        across = [float(v) for v in spec["crosswind_m"]]
+        h = float(spec["spacing_m"])
+    except (KeyError, TypeError, ValueError):
+        raise ConfigError("virtual_sources", spec, "needs anchor [x, y], upwind_m, crosswind_m [lo, hi], spacing_m") from None
+    if not (np.all(np.isfinite(anchor)) and len(up) == 2 and len(across) == 2 and up[0] < up[1]
+            and across[0] < across[1] and math.isfinite(h) and h > 0 and all(map(math.isfinite, up + across))):
+        raise ConfigError("virtual_sources", spec, "needs finite lo < hi ranges and spacing_m > 0")
+    nu, nc = max(1, round((up[1] - up[0]) / h)), max(1, round((across[1] - across[0]) / h))
+    if nu * nc > MAX_VIRTUAL_SOURCES:
+        raise ConfigError("virtual_sources.spacing_m", h, f"gives {nu * nc} sources, more than {MAX_VIRTUAL_SOURCES}")
+    du = (np.arange(nu) + 0.5) * (up[1] - up[0]) / nu + up[0]
+    dc = (np.arange(nc) + 0.5) * (across[1] - across[0]) / nc + across[0]
+    gu, gc = (a.ravel() for a in np.meshgrid(du, dc, indexing="ij"))
+    e = np.asarray(wind_dir, dtype=float) / np.hypot(*wind_dir)
+    n = cross_axis(e)
+    return anchor - gu[:, None] * e + gc[:, None] * n, np.column_stack([gu, gc])
+
+
+def score_virtual_sources(cfg: WorldConfig, spec: dict, samples: np.ndarray, window_ticks: int,
+                          s_th: float) -> dict | None:
+    """Score a recorded formation against virtual sources: for each source of the grid, the
+    detection rate each robot would have had over the window (eq 2 of the stateless Gaussian plume
+    at its sampled positions, averaged) and each rule's verdict on those rates; "any-robot" is the
+    probability of at least one detection in `window_ticks` samples of every robot. Returns the
+    share of sources each rule detects, or None where the plume is not the stateless Gaussian one
+    under a steady wind (there the real source is all there is)."""
+    if cfg.plume.model != "gaussian" or cfg.wind.meander_amplitude_rad > 0 or len(samples) == 0:
+        return None
+    from sim.plumes.gaussian import GaussianPlume
+
+    wind = np.array([math.cos(cfg.wind.direction_rad), math.sin(cfg.wind.direction_rad)]) * cfg.wind.speed_mps
+    sources, _offsets = virtual_grid(spec, wind / max(np.hypot(*wind), 1e-12) if np.any(wind) else [1.0, 0.0])
+    plume = GaussianPlume.from_config(cfg.plume)
+    xy = np.asarray(samples, dtype=float)  # (T, N, 2)
+    t, n = xy.shape[:2]
+    counts = {r: 0.0 for r in ("fused", "per-robot", "any-robot")}
+    step = max(1, 200_000 // max(1, t * n))
+    for k0 in range(0, len(sources), step):
+        p = plume.detection_probability_from(sources[k0:k0 + step], xy.reshape(-1, 2), wind).reshape(-1, t, n)
+        rates = p.mean(axis=1)  # (K, N)
+        miss = np.log1p(-np.minimum(p, 1 - 1e-12)).mean(axis=1).sum(axis=1) * window_ticks
+        counts["fused"] += float(decide_rates("fused", rates, s_th=s_th).sum())
+        counts["per-robot"] += float(decide_rates("per-robot", rates, s_th=s_th).sum())
+        counts["any-robot"] += float((-np.expm1(miss)).sum())
+    k = len(sources)
+    return {"sources": k, "spacing_m": float(spec["spacing_m"]), "samples": int(t),
+            "rates": {r: c / k for r, c in counts.items()}}
+
+
 class TrialRecorder:
-    """Per-tick bookkeeping of one trial: trajectory, the formation's metric, establishment and
-    detections. Both engines call `record` once per tick with what the robots observed (poses,
-    gas, detection) at that tick and the commands applied."""
+    """Per-tick bookkeeping of one trial: trajectory, the formation's metric, establishment, the
+    detection window of swarmd.rules, and the formation samples virtual sources are scored on.
+    Both engines call `record` once per tick with what the robots observed (poses, gas, detection)
+    at that tick and the commands applied."""
 
     def __init__(self, setup: TrialSetup, robot_ids: list[str], d1: float, wind_dir, dt: float):
         self.setup = setup
@@ -193,16 +272,27 @@ class TrialRecorder:
         self.formation = formations.get(setup.formation)
         limits = EstablishLimits.from_mapping(setup.established)
         self.detector = EstablishmentDetector(setup.formation, d1, wind_dir, limits)
+        self.rule = check_rule(setup.rule, "rule")
+        self.window = DetectionWindow(len(self.robot_ids), setup.time_limit_s)
         self._rows: list[tuple] = []
         self.series: list[tuple[float, float]] = []
         self.first_detection: dict | None = None
-        self.success = False
+        self.established_poses: np.ndarray | None = None
+        self.samples: list[np.ndarray] = []  # robot positions in the window, every VIRTUAL_SAMPLE_S
+        self.window_ticks = 0
+        self.dt = float(dt)
         self.every = max(1, int(round(0.5 / dt)))  # formation metrics twice a second
+        self.sample_every = max(1, int(round(VIRTUAL_SAMPLE_S / dt)))
         self.t = 0.0
 
     @property
     def t_est(self) -> float | None:
         return self.detector.established_at
+
+    @property
+    def success(self) -> bool:
+        """The trial's rule on the window so far (final once the window is complete)."""
+        return self.window.decisions(self.setup.s_th)[self.rule]
 
     def record(self, tick: int, t: float, poses: np.ndarray, gas: np.ndarray, detection: np.ndarray,
                commands: np.ndarray | None) -> None:
@@ -214,19 +304,22 @@ class TrialRecorder:
             self._rows.append((tick, float(t), poses.copy(), np.asarray(cmd, dtype=float).copy(),
                                np.asarray(gas, dtype=float).copy(), np.asarray(detection, dtype=bool).copy()))
         det = np.asarray(detection, dtype=bool)
-        if det.any():
-            if self.first_detection is None:
-                self.first_detection = {"t_s": float(t), "robot": self.robot_ids[int(np.argmax(det))]}
-            if self.t_est is not None and t <= self.t_est + setup.time_limit_s:
-                self.success = True
+        if det.any() and self.first_detection is None:
+            self.first_detection = {"t_s": float(t), "robot": self.robot_ids[int(np.argmax(det))]}
         present = np.all(np.isfinite(poses), axis=1)  # a robot lost mid-run reads NaN
         if tick % self.every == 0 and present.any():
             was = self.t_est
-            self.detector.update(t, poses[present, :2])
+            self.detector.update(t, poses[present])
             m = self.detector.last_metrics
             self.series.append((float(t), float(m["error"])))
-            if was is None and self.t_est is not None and det.any() and t <= self.t_est + setup.time_limit_s:
-                self.success = True
+            if was is None and self.t_est is not None:
+                self.window.open(self.t_est)
+                self.established_poses = np.asarray(poses, dtype=float).copy()
+        if self.window.inside(t):
+            self.window.add(t, det, present)
+            self.window_ticks += 1
+            if setup.virtual_sources is not None and (self.window_ticks - 1) % self.sample_every == 0 and present.all():
+                self.samples.append(np.asarray(poses[:, :2], dtype=float).copy())
 
     def finished(self, t: float) -> bool:
         setup = self.setup
@@ -234,7 +327,24 @@ class TrialRecorder:
             return t >= setup.seconds - 1e-9
         if self.t_est is None:
             return t >= setup.max_formation_s
-        return t >= self.t_est + setup.time_limit_s or (self.success and setup.stop_on_success)
+        if t >= self.t_est + setup.time_limit_s:
+            return True
+        # only "any-robot" can be decided before the window ends
+        return setup.stop_on_success and self.rule == "any-robot" and self.window.any_detection
+
+    def source_offset(self, cfg: WorldConfig) -> list[float] | None:
+        """Where the source was relative to the formation when it was established: [upwind
+        distance of the source from the robots' centroid, its offset across the wind (to the left
+        of the wind)] (m), or None if the formation never was."""
+        if self.established_poses is None:
+            return None
+        xy = self.established_poses[:, :2]
+        xy = xy[np.all(np.isfinite(xy), axis=1)]
+        if not len(xy):
+            return None
+        e = self.wind_dir / np.hypot(*self.wind_dir)
+        d = np.asarray(cfg.plume.source_xy, dtype=float) - xy.mean(axis=0)
+        return [float(-(d @ e)), float(d @ cross_axis(e))]
 
     def trajectory(self) -> list[tuple]:
         """Rows (swarmd.trajectory.TRAJECTORY_COLUMNS) in tick order, robots in id order."""
@@ -271,6 +381,14 @@ class TrialRecorder:
             "time_to_formation_s": self.t_est,
             "first_detection": self.first_detection,
             "detected_within_limit": bool(self.success),
+            "rule": self.rule,
+            "rules": self.window.decisions(self.setup.s_th),
+            "window": self.window.summary(self.setup.s_th),
+            "window_complete": self.window.complete(self.t),
+            "source_offset_m": self.source_offset(cfg),
+            "virtual": (score_virtual_sources(cfg, self.setup.virtual_sources, np.array(self.samples),
+                                              self.window_ticks, self.setup.s_th)
+                        if self.setup.virtual_sources is not None and self.window.complete(self.t) else None),
             "formation_error": line_metrics,
             "formation_metric": final_metrics,
             "formation_metric_label": self.formation.metric_label,

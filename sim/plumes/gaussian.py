@@ -58,16 +58,20 @@ class GaussianPlume(Plume):
 
     # ---- batch: positions (B, N, 2), winds (B, 2)
 
-    def plume_frame_batch(self, xy, wind):
-        """(downwind (B, N), cross-wind (B, N), U (B, 1)) of points relative to the source."""
-        xy = np.asarray(xy, dtype=float)
+    def _unit(self, wind):
+        """(unit wind directions (B, 2), speeds floored at min_speed_mps (B, 1))."""
         wind = np.asarray(wind, dtype=float).reshape(-1, 2)
         speed = np.hypot(wind[:, 0], wind[:, 1])[:, None]
         e = np.where(speed > 0, wind / np.where(speed > 0, speed, 1.0), np.array([1.0, 0.0]))
-        d = xy - self.source_xy
+        return e, np.maximum(speed, self.min_u)
+
+    def plume_frame_batch(self, xy, wind):
+        """(downwind (B, N), cross-wind (B, N), U (B, 1)) of points relative to the source."""
+        e, u = self._unit(wind)
+        d = np.asarray(xy, dtype=float) - self.source_xy
         down = d[..., 0] * e[:, None, 0] + d[..., 1] * e[:, None, 1]
         cross = d[..., 1] * e[:, None, 0] - d[..., 0] * e[:, None, 1]
-        return down, cross, np.maximum(speed, self.min_u)
+        return down, cross, u
 
     def concentration_batch(self, xy, wind) -> np.ndarray:
         """Mean concentration C of eq 1 at the source height (g/m^3), (B, N); 0 upwind."""
@@ -81,6 +85,18 @@ class GaussianPlume(Plume):
     def detection_probability_batch(self, xy, wind) -> np.ndarray:
         """P of eq 2 at each point, (B, N): k C clipped to [0, 1], 0 upwind."""
         down, cross, u = self.plume_frame_batch(xy, wind)
+        p = detection_probability(np.maximum(down, self.min_x), cross, u, self.stability, self.k, self.q)
+        return np.where(down > 0, p, 0.0)
+
+    def detection_probability_from(self, sources, xy, wind) -> np.ndarray:
+        """P of eq 2 at points xy (M, 2) for a source at each of `sources` (K, 2) instead of this
+        plume's own, under one wind (2,): (K, M). The same model, moved: what a sensor at xy would
+        detect from a virtual source (sim/trial.py scores recorded formations with it)."""
+        e, u = self._unit(wind)
+        e, u = e[0], float(u[0, 0])
+        d = np.asarray(xy, dtype=float).reshape(1, -1, 2) - np.asarray(sources, dtype=float).reshape(-1, 1, 2)
+        down = d[..., 0] * e[0] + d[..., 1] * e[1]
+        cross = d[..., 1] * e[0] - d[..., 0] * e[1]
         p = detection_probability(np.maximum(down, self.min_x), cross, u, self.stability, self.k, self.q)
         return np.where(down > 0, p, 0.0)
 

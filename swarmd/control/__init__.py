@@ -21,7 +21,6 @@ from swarmd.control.formations import (
     FORMATIONS,
     EstablishLimits,
     EstablishmentDetector,
-    decide_success,
     formation_holds,
 )
 from swarmd.control.frames import cross_axis, from_wind_frame, pairwise_offsets, to_wind_frame, unit_wind
@@ -45,7 +44,6 @@ __all__ = [
     "complete_graph",
     "control_dt",
     "cross_axis",
-    "decide_success",
     "desired_heading",
     "formation_error",
     "formation_holds",

@@ -130,7 +130,11 @@ def formation_force(params: ControlParams, u, d1, d2, dd, pose, neighbours: Neig
     p_ij = pose[own, :2] - neighbours.position  # eqs 12-13: X_ij = x_i - x_j, Y_ij = y_i - y_j
     mask = within_range(p_ij, dd[own])
     safe_p = np.where(mask[:, None], p_ij, 1.0)  # keeps masked (maybe non-finite) edges out of the arithmetic
-    pair = formations.get(params.formation).pair_forces(safe_p, u[own], d1[own], d2[own], dd[own], params)
+    formation = formations.get(params.formation)
+    if formation.per_robot:  # the formation reads each robot's whole neighbourhood (its edges by owner)
+        pair = formation.pair_forces(safe_p, u[own], d1[own], d2[own], dd[own], params, owner=own, mask=mask)
+    else:
+        pair = formation.pair_forces(safe_p, u[own], d1[own], d2[own], dd[own], params)
     pair = np.where(mask[:, None], pair, 0.0)
     counted = np.bincount(own, weights=mask.astype(float), minlength=n).astype(np.int64)
     return sum_per_robot(own, pair, n), counted

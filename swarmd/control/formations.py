@@ -5,11 +5,25 @@ A formation is what the robot-to-robot part of the brain pulls the swarm into. E
 
 * `pair_forces(p_ij, u, d1, d2, dd, params)`: the force of each neighbour on its robot, edge by
   edge (offsets p_ij (E, 2), the robot's unit wind u (E, 2) and its distances (E,)). The brain
-  sums them per robot (eq 15);
+  sums them per robot (eq 15). A formation with `per_robot` also gets `owner=` and `mask=`
+  (each edge's robot, and the edges within Delta_d), to read a robot's whole neighbourhood;
 * `metric(positions, wind_dir, d1)`: the formation's own equilibrium metric, a dict whose
   "error" is 0 at the ideal formation (for plots and reports);
-* `holds(metrics, d1, limits)`: is the formation in place right now? Held for `limits.hold_s`
-  it counts as established (`EstablishmentDetector`).
+* `holds(metrics, d1, limits)`: is the formation in place right now (its own shape test)?
+* `layout(n, d1)`: its ideal layout, wind frame (along, across), for the coverage model's
+  prediction beside a measured rate (swarmd/supervisor/report.py);
+* `range_d1(n)`: the neighbourhood (Delta_d) n robots need, in units of D1, if more than the default;
+* `per_robot`: its pair forces read each robot's whole neighbourhood (below).
+
+"Established" (`EstablishmentDetector`) is one of two rules, the same for every formation
+(`EstablishLimits.rule`):
+
+* ``shape``: the formation's own `holds` test has held for `limits.hold_s`;
+* ``settled``: the swarm is one group (the metric's ``n_groups``, each formation linking robots at
+  its own neighbour distance) and has stopped moving: for `limits.hold_s` no robot moved more than
+  `settle_mps` x hold_s nor turned more than `settle_rps` x hold_s. It asks nothing about the
+  shape, so it is fair to a formation whose equilibrium is not the target spacing (the hyperball
+  settles at 0.7-0.8 D1 and fails the shape test's 30 %).
 
 Adding a formation is adding one module-level entry here (or `register()` from elsewhere): the
 parameter validator, the CLI choices, the campaign spec and the reports read this table.
@@ -17,15 +31,19 @@ parameter validator, the CLI choices, the campaign spec and the reports read thi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
+from swarmd.control import staggered
 from swarmd.control.hyperball import hyperball_pair_forces
 from swarmd.control.lineup import lineup_pair_forces
-from swarmd.control.metrics import formation_error, nearest_neighbour_metrics
+from swarmd.control.metrics import count_groups, formation_error, nearest_neighbour_metrics
 from swarmd.errors import ConfigError
+
+ESTABLISH_RULES = ("shape", "settled")
 
 
 @dataclass(frozen=True)
@@ -40,10 +58,20 @@ class EstablishLimits:
     nn_max_rel_error: float = 0.3
     #: the condition must hold without a break this long (s)
     hold_s: float = 2.0
+    #: "shape" (the formation's own test) or "settled" (one group, no robot moving)
+    rule: str = "shape"
+    #: settled: no robot moved more than this speed x hold_s during the hold (m/s)
+    settle_mps: float = 0.01
+    #: settled: no robot turned more than this rate x hold_s during the hold (rad/s)
+    settle_rps: float = 0.05
 
     @classmethod
     def from_mapping(cls, data: dict | None) -> "EstablishLimits":
-        return cls(**{k: float(v) for k, v in (data or {}).items()})
+        data = dict(data or {})
+        rule = data.pop("rule", "shape")
+        if rule not in ESTABLISH_RULES:
+            raise ConfigError("established.rule", rule, f"must be one of {', '.join(ESTABLISH_RULES)}")
+        return cls(rule=rule, **{k: float(v) for k, v in data.items()})
 
 
 @dataclass(frozen=True)
@@ -55,6 +83,12 @@ class Formation:
     holds: Callable[[dict, float, EstablishLimits], bool]
     #: axis label of the metric's "error" in plots
     metric_label: str
+    #: the ideal layout of n robots at spacing d1, wind frame (along, across) (n, 2)
+    layout: Callable[[int, float], np.ndarray]
+    #: the neighbourhood range n robots need, in D1 (None: the controller's default suffices)
+    range_d1: Callable[[int], float] | None = None
+    #: pair_forces also takes owner= (E,) and mask= (E,): each robot's edges, to read its neighbourhood
+    per_robot: bool = False
 
 
 # ---------------------------------------------------------------------------- the line
@@ -84,10 +118,47 @@ def _hyperball_pair_forces(p_ij, u, d1, d2, dd, params) -> np.ndarray:
     return f[:, 0, :]
 
 
+def _line_layout(n: int, d1: float) -> np.ndarray:
+    """N robots on a cross-wind line, D1 apart, centred."""
+    return np.column_stack([np.zeros(int(n)), (np.arange(int(n)) - (n - 1) / 2.0) * d1])
+
+
 def _hyperball_metric(positions, wind_dir, d1) -> dict:
     m = nearest_neighbour_metrics(positions, d1)
     m["error"] = m["nn_rel_error"]
+    m["n_groups"] = count_groups(positions, 2.0 * d1) if len(positions) else 0
     return m
+
+
+def _hyperball_layout(n: int, d1: float) -> np.ndarray:
+    """Where the hyperball's own forces settle n robots (default gains, Delta_d = 2.5 D1): relaxed
+    from a triangular lattice of side D1 by the brain's formation forces (deterministic)."""
+    from swarmd.control.brain import swarm_formation_forces
+    from swarmd.control.params import ControlParams
+    from swarmd.law import EQ9
+
+    n = int(n)
+    if n < 2:
+        return np.zeros((n, 2))
+    # a hexagonal patch: the n lattice points nearest the origin, in a fixed order
+    r = int(math.ceil(math.sqrt(n))) + 2
+    i, j = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1))
+    pts = np.column_stack([(i + 0.5 * j).ravel(), (j * math.sqrt(3) / 2).ravel()])
+    order = np.lexsort((pts[:, 1], pts[:, 0], np.round(np.hypot(pts[:, 0], pts[:, 1]), 9)))
+    pos = pts[order[:n]] * d1
+    params = ControlParams(formation="hyperball", d1_m=float(d1))
+    for _ in range(4000):
+        f = swarm_formation_forces(pos, np.array([1.0, 0.0]), params, EQ9)
+        step = np.clip(0.002 * d1 * f, -0.01 * d1, 0.01 * d1)
+        pos = pos + step
+        if np.abs(step).max() < 1e-7 * d1:
+            break
+    return pos - pos.mean(axis=0)
+
+
+def _staggered_pair_forces(p_ij, u, d1, d2, dd, params, owner=None, mask=None) -> np.ndarray:
+    return staggered.staggered_pair_forces(p_ij, u, d1, params.d2_factor, params.mu1, params.mu2, params.mu3,
+                                           params.softening_factor, owner, mask)
 
 
 def _hyperball_holds(m: dict, d1: float, limits: EstablishLimits) -> bool:
@@ -106,12 +177,18 @@ def register(formation: Formation) -> None:
 register(Formation(
     "line", "the paper's wind-biased cross-wind line (eqs 10-15)",
     _line_pair_forces, formation_error, _line_holds,
-    "formation error (along-wind spread / D1 + mean gap error)",
+    "formation error (along-wind spread / D1 + mean gap error)", _line_layout,
 ))
 register(Formation(
     "hyperball", "the isotropic baseline of section 4.1.4 (Gazi & Passino 2004)",
     _hyperball_pair_forces, _hyperball_metric, _hyperball_holds,
-    "nearest-neighbour error (mean |nn - D1| / D1)",
+    "nearest-neighbour error (mean |nn - D1| / D1)", _hyperball_layout,
+))
+register(Formation(
+    "staggered", "two cross-wind rows, D1/2 apart across and 5 D1 along the wind (the model's free layout)",
+    _staggered_pair_forces, staggered.staggered_metric, staggered.staggered_holds,
+    "staggered-rows error (gap error + along-wind step error)", staggered.staggered_layout,
+    staggered.range_d1, per_robot=True,
 ))
 
 
@@ -139,7 +216,8 @@ def formation_holds(positions, wind_dir, d1_m: float, formation: str,
 
 class EstablishmentDetector:
     """The one "established" rule (sim engines and the hardware supervisor): feed it
-    (t, positions) samples in time order; `established_at` is set once the formation's condition
+    (t, poses) samples in time order, poses (N, 2) positions or (N, 3) with headings (the
+    "settled" rule then also watches turning); `established_at` is set once the rule's condition
     has held for limits.hold_s seconds (to the time the hold completed)."""
 
     def __init__(self, formation: str, d1_m: float, wind_dir, limits: EstablishLimits = EstablishLimits()):
@@ -148,13 +226,37 @@ class EstablishmentDetector:
         self.wind_dir = np.asarray(wind_dir, dtype=float)
         self.limits = limits
         self._since: float | None = None
+        self._anchor: np.ndarray | None = None
         self.established_at: float | None = None
         self.last_metrics: dict | None = None
 
+    def _settled(self, t: float, poses: np.ndarray, m: dict) -> bool:
+        """One group, and every robot within the settle tolerance of where the hold began."""
+        lim = self.limits
+        if m.get("n_groups", 1) != 1:
+            self._anchor = None
+            return False
+        anchor = self._anchor
+        if anchor is None or anchor.shape != poses.shape:
+            self._anchor = poses.copy()
+            return True
+        moved = float(np.hypot(*(poses[:, :2] - anchor[:, :2]).T).max()) if len(poses) else 0.0
+        turned = 0.0
+        if poses.shape[1] > 2:
+            turned = float(np.abs((poses[:, 2] - anchor[:, 2] + math.pi) % (2 * math.pi) - math.pi).max())
+        if moved > lim.settle_mps * lim.hold_s or turned > lim.settle_rps * lim.hold_s:
+            self._anchor = poses.copy()
+            return False
+        return True
+
     def update(self, t: float, positions) -> float | None:
-        ok, self.last_metrics = formation_holds(positions, self.wind_dir, self.d1_m, self.formation, self.limits)
+        poses = np.asarray(positions, dtype=float)
+        poses = poses.reshape(-1, poses.shape[-1] if poses.ndim else 2)
+        shape_ok, self.last_metrics = formation_holds(poses[:, :2], self.wind_dir, self.d1_m, self.formation,
+                                                      self.limits)
         if self.established_at is not None:
             return self.established_at
+        ok = self._settled(t, poses, self.last_metrics) if self.limits.rule == "settled" else shape_ok
         if not ok:
             self._since = None
             return None
@@ -163,10 +265,3 @@ class EstablishmentDetector:
         if float(t) - self._since >= self.limits.hold_s:
             self.established_at = float(t)
         return self.established_at
-
-
-def decide_success(established_at: float | None, detection_times, time_limit_s: float) -> bool:
-    """The rule "any-robot-detects-within-limit": a detection in [t_f, t_f + time_limit_s]."""
-    if established_at is None:
-        return False
-    return any(established_at <= t <= established_at + time_limit_s for t in detection_times)
