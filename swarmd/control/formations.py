@@ -21,9 +21,10 @@ A formation is what the robot-to-robot part of the brain pulls the swarm into. E
 * ``shape``: the formation's own `holds` test has held for `limits.hold_s`;
 * ``settled``: the swarm is one group (the metric's ``n_groups``, each formation linking robots at
   its own neighbour distance) and has stopped moving: for `limits.hold_s` no robot moved more than
-  `settle_mps` x hold_s nor turned more than `settle_rps` x hold_s. It asks nothing about the
-  shape, so it is fair to a formation whose equilibrium is not the target spacing (the hyperball
-  settles at 0.7-0.8 D1 and fails the shape test's 30 %).
+  `settle_mps` x hold_s from where it stood when the hold began (turning on the spot is not
+  moving: a jammed robot may spin). It asks nothing about the shape, so it is fair to a formation
+  whose equilibrium is not the target spacing (the hyperball settles at 0.7-0.8 D1 and fails the
+  shape test's 30 %).
 
 Adding a formation is adding one module-level entry here (or `register()` from elsewhere): the
 parameter validator, the CLI choices, the campaign spec and the reports read this table.
@@ -61,9 +62,7 @@ class EstablishLimits:
     #: "shape" (the formation's own test) or "settled" (one group, no robot moving)
     rule: str = "shape"
     #: settled: no robot moved more than this speed x hold_s during the hold (m/s)
-    settle_mps: float = 0.01
-    #: settled: no robot turned more than this rate x hold_s during the hold (rad/s)
-    settle_rps: float = 0.05
+    settle_mps: float = 0.02
 
     @classmethod
     def from_mapping(cls, data: dict | None) -> "EstablishLimits":
@@ -216,9 +215,9 @@ def formation_holds(positions, wind_dir, d1_m: float, formation: str,
 
 class EstablishmentDetector:
     """The one "established" rule (sim engines and the hardware supervisor): feed it
-    (t, poses) samples in time order, poses (N, 2) positions or (N, 3) with headings (the
-    "settled" rule then also watches turning); `established_at` is set once the rule's condition
-    has held for limits.hold_s seconds (to the time the hold completed)."""
+    (t, positions) samples in time order, positions (N, 2) (or poses (N, 3): the heading is not
+    used); `established_at` is set once the rule's condition has held for limits.hold_s seconds
+    (to the time the hold completed)."""
 
     def __init__(self, formation: str, d1_m: float, wind_dir, limits: EstablishLimits = EstablishLimits()):
         self.formation = get(formation).name
@@ -241,17 +240,14 @@ class EstablishmentDetector:
             self._anchor = poses.copy()
             return True
         moved = float(np.hypot(*(poses[:, :2] - anchor[:, :2]).T).max()) if len(poses) else 0.0
-        turned = 0.0
-        if poses.shape[1] > 2:
-            turned = float(np.abs((poses[:, 2] - anchor[:, 2] + math.pi) % (2 * math.pi) - math.pi).max())
-        if moved > lim.settle_mps * lim.hold_s or turned > lim.settle_rps * lim.hold_s:
+        if moved > lim.settle_mps * lim.hold_s:
             self._anchor = poses.copy()
             return False
         return True
 
     def update(self, t: float, positions) -> float | None:
         poses = np.asarray(positions, dtype=float)
-        poses = poses.reshape(-1, poses.shape[-1] if poses.ndim else 2)
+        poses = poses.reshape(-1, poses.shape[-1] if poses.ndim else 2)[:, :2]
         shape_ok, self.last_metrics = formation_holds(poses[:, :2], self.wind_dir, self.d1_m, self.formation,
                                                       self.limits)
         if self.established_at is not None:

@@ -9,8 +9,10 @@ it, and waits for every acknowledgement; sends `stop`, `params` (formation, D1) 
 acknowledged by every robot; records every event from swarm/<s>/robots/*/event (each committed to
 SQLite within one poll period of its arrival) and every state (the trajectory), decides
 "established" from the states it receives (swarmd.control.formations, the one rule), and sends `stop` when
-the trial is decided or over. Success is decided by detection events (a state with detection=true
-counts as well, in case an event is lost). An e-stop (any robot's `estop` event, or one seen on
+the trial is decided or over. Success is the trial's rule (swarmd.rules, the one implementation) on
+the window after the formation was established: the robots' states are the samples (each carries
+the sensor's detection flag), and for "any-robot" a detection event counts as well, in case a state
+is lost. An e-stop (any robot's `estop` event, or one seen on
 the control key) ends the trial at once; it is recorded as a failure with `estopped` in its
 outcome, and the next trial's prompt says the swarm is e-stopped.
 A supervisor crash loses nothing that was received: events are already in the database, and the
@@ -32,7 +34,9 @@ from swarmd.errors import ConfigError, StopCampaign
 from swarmd.heartbeat import HeartbeatSender, default_source
 from swarmd.messages import DropCounter, pack, receive
 from swarmd.station import Commander, FixedWindSource, Outcome, WindSender
-from swarmd.control.formations import EstablishLimits, EstablishmentDetector, decide_success
+from swarmd.control.formations import EstablishLimits, EstablishmentDetector
+from swarmd.rules import DetectionWindow, check_rule, decide_any
+from swarmd.science.coverage import DEFAULT_S_TH
 from swarmd.supervisor.records import CampaignStore, TrialResult, TrialRow
 from swarmd.supervisor.spec import CampaignSpec
 
@@ -172,7 +176,10 @@ class HardwareRunner:
                 return
             rel = now - trial["t0"]
             x, y, th = msg["pose"]
-            trial["poses"][msg["robot"]] = (x, y)
+            trial["poses"][msg["robot"]] = (x, y, th)
+            index = trial["index"].setdefault(msg["robot"], len(trial["index"]))
+            if index < trial["window"].n:
+                trial["window"].add_one(index, rel, bool(msg["detection"]))
             trial["wind"] = msg["wind"]
             trial["trajectory"].append((msg["seq"], rel, msg["robot"], x, y, th, None, None, msg["gas"],
                                         msg["detection"]))
@@ -256,6 +263,10 @@ class HardwareRunner:
         est = p["established"]
         detector = EstablishmentDetector(trial.formation, trial.d1_m, (np.cos(direction), np.sin(direction)),
                                          EstablishLimits.from_mapping(est))
+        rule = check_rule(p.get("rule", "any-robot"), "trial.success")
+        s_th = float(p.get("s_th", DEFAULT_S_TH))
+        window = DetectionWindow(trial.robots, p["time_limit_s"])
+        ids = list(self.hw.robot_ids) if self.hw.robot_ids else []
         drops_before = self.drops.total
         self._command("stop")
         self._command("params", trial, {"formation": trial.formation, "d1_m": p["d1_m"]})
@@ -263,7 +274,8 @@ class HardwareRunner:
         with self._lock:
             self._trial = {"id": trial.id, "attempt": attempt, "t0": t0, "events": [], "trajectory": [],
                            "poses": {}, "wind": None, "first_detection": None, "unsaved": [],
-                           "detections": [], "estopped": None}
+                           "detections": [], "estopped": None, "window": window,
+                           "index": {r: k for k, r in enumerate(ids)}}
         t_form = None
         try:
             self._command("start", trial)
@@ -286,11 +298,14 @@ class HardwareRunner:
                 if t_form is None and len(poses) >= trial.robots:
                     t_form = detector.update(now, np.array(list(poses.values())))
                     if t_form is not None:
+                        with self._lock:
+                            window.open(t_form)
                         self.log(f"  formation established at {t_form:.1f} s")
                 if t_form is None and now > p["max_formation_s"]:
                     break
+                # only "any-robot" can be decided before the window ends
                 if t_form is not None and (now > t_form + p["time_limit_s"]
-                                           or decide_success(t_form, detections, p["time_limit_s"])):
+                                           or (rule == "any-robot" and decide_any(t_form, detections, p["time_limit_s"]))):
                     break
         finally:
             self._stop_trial(trial)
@@ -300,13 +315,20 @@ class HardwareRunner:
         wall = time.time() - t0
         first = rec["first_detection"]
         first_s, robot = (first if first is not None else (None, None))
-        decided = decide_success(t_form, rec["detections"], p["time_limit_s"]) and not rec["estopped"]
+        with self._lock:
+            verdicts = window.decisions(s_th)
+            summary = window.summary(s_th)
+        verdicts["any-robot"] = verdicts["any-robot"] or decide_any(t_form, rec["detections"], p["time_limit_s"])
+        if rec["estopped"]:
+            verdicts = {r: False for r in verdicts}
+        summary["rules"] = verdicts
+        decided = verdicts[rule]
         success = decided
         if self.hw.confirm_results:
             answer = self._ask(f"  result: {'SUCCESS' if success else 'failure'}. Enter = keep, f = flip: ")
             if answer == "f":
                 success = not success
-        final = np.array(list(rec["poses"].values())) if rec["poses"] else None
+        final = np.array([pose[:2] for pose in rec["poses"].values()]) if rec["poses"] else None
         fe = None
         if final is not None and len(final):
             from swarmd.control.metrics import formation_error
@@ -321,6 +343,7 @@ class HardwareRunner:
             dropped_messages=self.drops.total - drops_before, faults=faults, sim_seconds=None, wall_seconds=wall,
             outcome={"mode": "hardware", "events": len(rec["events"]), "drops": self.drops.snapshot(),
                      "operator_flipped": success != decided, "estopped": rec["estopped"],
+                     "rule": rule, "rules": verdicts, "window": summary,
                      "placement": {r: list(v) for r, v in self.placement.items()}},
             trajectory=rec["trajectory"][:: int(p.get("trajectory_stride", 1))] if p.get("record_trajectory", True) else [],
         )

@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import itertools
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -125,6 +126,7 @@ def configurations(spec: CampaignSpec) -> list[Configuration]:
 
 def trial_params(spec: CampaignSpec, config: Configuration) -> dict:
     """Everything a runner needs for one trial of `config` besides the seed (stored with the trial)."""
+    r = spec.swarm.release_region
     return {
         "world": world_overrides(spec, config),
         "formation": config.formation,
@@ -132,27 +134,65 @@ def trial_params(spec: CampaignSpec, config: Configuration) -> dict:
         "d1_resolved_m": config.d1_m,
         "law": spec.swarm.law,
         "control": dict(spec.swarm.control),
-        "release_region": list(spec.swarm.release_region.as_tuple()),
+        "formation_control": spec.swarm.control_for(config.formation),
+        "release_region": list(r.as_tuple()) if r is not None else None,
         "time_limit_s": spec.trial.time_limit_s,
         "max_formation_s": spec.trial.max_formation_s,
         "established": spec.trial.established.model_dump(),
         "record_trajectory": spec.trial.record_trajectory,
         "trajectory_stride": spec.trial.trajectory_stride,
+        "rule": spec.trial.success,
+        "s_th": spec.trial.s_th,
     }
+
+
+def _release_rng(seed: int) -> np.random.Generator:
+    """The planner's own stream of a trial seed (independent of the simulator's use of it)."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0x52454C,)))
 
 
 def release_rect(spec: CampaignSpec, seed: int) -> list[float]:
     """The rectangle the robots of one trial start in: the whole release region, or a box of side
-    release_box_m placed uniformly inside it by a generator seeded from the trial seed (a stream
-    of its own, so it is independent of the simulator's use of the same seed)."""
-    r = spec.swarm.release_region
+    release_box_m placed uniformly inside it, or (swarm.source_region) a box placed so that the
+    source lies at an offset drawn uniformly in the source region; drawn by a generator seeded from
+    the trial seed (a stream of its own)."""
     box = spec.swarm.release_box_m
+    if spec.swarm.source_region is not None:
+        (cx, cy), _offset = source_placement(spec, seed)
+        return [cx - box / 2, cx + box / 2, cy - box / 2, cy + box / 2]
+    r = spec.swarm.release_region
     if box is None:
         return list(r.as_tuple())
-    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0x52454C,)))
+    rng = _release_rng(seed)
     x0 = float(rng.uniform(r.xmin, r.xmax - box))
     y0 = float(rng.uniform(r.ymin, r.ymax - box))
     return [x0, x0 + box, y0, y0 + box]
+
+
+def source_placement(spec: CampaignSpec, seed: int) -> tuple[tuple[float, float], list[float]]:
+    """(centre of the release box (world), the source's offset from it [upwind, across] (m)) of
+    one trial, with swarm.source_region."""
+    sr = spec.swarm.source_region
+    rng = _release_rng(seed)
+    d = float(rng.uniform(*sr.upwind_m))
+    c = float(rng.uniform(*sr.crosswind_m))
+    th = spec.wind.direction_rad
+    e = (math.cos(th), math.sin(th))
+    sx, sy = spec.source.xy
+    return (sx + d * e[0] + c * e[1], sy + d * e[1] - c * e[0]), [d, c]
+
+
+def virtual_sources(spec: CampaignSpec, config: Configuration, anchor) -> dict | None:
+    """The virtual sources a trial's formation is scored against (sim/trial.py): the source region
+    around the release point, where the plume is the stateless Gaussian one under a steady wind."""
+    sr = spec.swarm.source_region
+    if sr is None or spec.trial.virtual_spacing_m <= 0 or config.plume != "gaussian" or spec.mode != "sim":
+        return None
+    meander = (spec.world.get("wind") or {}).get("meander_amplitude_rad", 0.0) if isinstance(spec.world, dict) else 0.0
+    if meander:
+        return None
+    return {"anchor": [float(anchor[0]), float(anchor[1])], "upwind_m": list(sr.upwind_m),
+            "crosswind_m": list(sr.crosswind_m), "spacing_m": spec.trial.virtual_spacing_m}
 
 
 def plan_trials(spec: CampaignSpec) -> list[PlannedTrial]:
@@ -163,5 +203,11 @@ def plan_trials(spec: CampaignSpec) -> list[PlannedTrial]:
         params = trial_params(spec, config)
         for rep in range(spec.repetitions):
             seed = trial_seed(spec.master_seed, key, rep)
-            trials.append(PlannedTrial(config, rep, seed, dict(params, release_region=release_rect(spec, seed))))
+            rect = release_rect(spec, seed)
+            extra: dict = {"release_region": rect}
+            if spec.swarm.source_region is not None:
+                anchor, offset = source_placement(spec, seed)
+                extra["source_offset_planned_m"] = offset
+                extra["virtual_sources"] = virtual_sources(spec, config, anchor)
+            trials.append(PlannedTrial(config, rep, seed, dict(params, **extra)))
     return trials

@@ -70,7 +70,8 @@ def check_worlds(spec: CampaignSpec) -> None:
             frames_done.add(world.plume.path)
         # what the robots run the trial with (the agents' reset, the batch engine's brain)
         try:
-            control_params(spec.swarm.control, TrialSetup(formation=config.formation, d1_m=config.controller_d1),
+            control_params(spec.swarm.control, TrialSetup(formation=config.formation, d1_m=config.controller_d1,
+                                                          control=spec.swarm.control_for(config.formation)),
                            world, law)
         except ConfigError as exc:
             field = exc.field.removeprefix("control.")
@@ -91,8 +92,9 @@ _NOT_STORED = ("trajectory", "world", "events")
 
 def result_from_outcome(outcome: dict[str, Any]) -> TrialResult:
     """An engine's outcome dict (sim/trial.py) -> TrialResult. Success is the recorder's
-    detected_within_limit: it watches every tick and applies the rule of
-    swarmd.control.formations."""
+    detected_within_limit: the verdict of the trial's rule (swarmd.rules) on the window after the
+    formation was established (swarmd.control.formations); every rule's verdict stays in the
+    outcome ("rules")."""
     established = bool(outcome.get("established"))
     t_form = outcome.get("time_to_formation_s")
     first = outcome.get("first_detection") or None
@@ -116,12 +118,18 @@ def setup_of(trial: TrialRow):
     """The TrialSetup of a planned trial (both engines)."""
     from sim.trial import TrialSetup
 
+    from swarmd.science.coverage import DEFAULT_S_TH
+
     p = trial.params
     return TrialSetup(
         seed=int(trial.seed), formation=trial.formation, d1_m=p["d1_m"], world=p["world"],
         release_region=tuple(p["release_region"]), time_limit_s=float(p["time_limit_s"]),
         max_formation_s=float(p["max_formation_s"]), record_trajectory=bool(p["record_trajectory"]),
         trajectory_stride=int(p.get("trajectory_stride", 1)), established=dict(p["established"]),
+        control=dict(p.get("formation_control") or {}), rule=p.get("rule", "any-robot"),
+        s_th=float(p.get("s_th", DEFAULT_S_TH)), virtual_sources=p.get("virtual_sources"),
+        # every rule judges the whole window, so a trial is not cut short by its first detection
+        stop_on_success=False,
     )
 
 

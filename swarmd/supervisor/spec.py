@@ -20,8 +20,10 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from swarmd.control import formations as formation_table
 from swarmd.control.params import ControlParams
 from swarmd.errors import ConfigError, config_error
+from swarmd.rules import check_rule, check_s_th
 from swarmd.files import MIB, read_text
 from swarmd.keys import check_id
 from swarmd.zenoh_config import ZenohSettings
@@ -32,7 +34,9 @@ SPEC_FILE_LIMIT = 1 * MIB
 #: simulated seconds one trial may last at most (a day: 864 000 ticks at dt = 0.1 s). The paper's
 #: trials last minutes; a larger value would let one trial hold a campaign for days.
 MAX_TRIAL_S = 86400.0
-SUCCESS_RULES = ("any-robot-detects-within-limit",)
+#: robot radius (m) assumed where a spec names none: the simulator's default body in sim mode,
+#: the controller's (a Roomba) in hardware mode
+SIM_ROBOT_RADIUS_M = 0.1
 
 
 class _Model(BaseModel):
@@ -107,21 +111,67 @@ class ReleaseRegion(_Model):
         return (self.xmin, self.xmax, self.ymin, self.ymax)
 
 
+def _range(v, name: str) -> list[float]:
+    if (not isinstance(v, (list, tuple)) or len(v) != 2
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
+            or not v[0] < v[1]):
+        raise ConfigError(name, v, "must be [lo, hi] with finite numbers lo < hi (m)")
+    return [float(v[0]), float(v[1])]
+
+
+class SourceRegion(_Model):
+    """Where the source lies relative to the centre of the swarm's release box, in the wind frame
+    (m): `upwind_m` its distance upwind of that centre, `crosswind_m` its offset across the wind
+    (positive to the left of the wind). Each trial draws one offset uniformly in this rectangle
+    (from its seed) and releases the swarm so that the source sits there."""
+
+    upwind_m: list[float]
+    crosswind_m: list[float]
+
+    @field_validator("upwind_m", "crosswind_m", mode="before")
+    @classmethod
+    def _lohi(cls, v):
+        return _range(v, "")
+
+
 class SwarmSpec(_Model):
     robots: list[int] = Field(default_factory=lambda: [5], min_length=1)
-    formations: list[Literal["line", "hyperball"]] = Field(
-        default_factory=lambda: ["line", "hyperball"], min_length=1
-    )
+    #: names in the formations table (swarmd.control.formations)
+    formations: list[str] = Field(default_factory=lambda: ["line", "hyperball"], min_length=1)
     #: neighbour spacing values: numbers (m) or "law" (D1 = law(U), eq 14)
     d1_m: list[float | str] = Field(default_factory=lambda: ["law"], min_length=1)
     law: str = "eq9"
-    release_region: ReleaseRegion
+    #: where the robots start (world frame); required unless source_region places the release
+    release_region: ReleaseRegion | None = None
     #: None: robots start anywhere in release_region. A number s: each trial places a compact
     #: s x s box uniformly at random inside release_region (drawn from the trial's seed) and
     #: the robots start in that box ("released randomly in one part of the environment")
     release_box_m: float | None = Field(None, gt=0)
+    #: instead of release_region: the source's position relative to the release box (needs
+    #: release_box_m); each trial's box is placed so the source lies at an offset drawn in it
+    source_region: SourceRegion | None = None
     #: extra controller parameters (swarmd.control.ControlParams fields) for every agent
     control: dict[str, Any] = Field(default_factory=dict)
+    #: extra controller parameters for the trials of one formation: {formation: {field: value}}
+    formation_control: dict[str, dict[str, Any]] = Field(default_factory=dict)
+
+    @field_validator("formations")
+    @classmethod
+    def _formations(cls, v: list[str]) -> list[str]:
+        for i, name in enumerate(v):
+            if not isinstance(name, str) or name not in formation_table.names():
+                raise ConfigError(f"[{i}]", name, f"must be one of {', '.join(formation_table.names())}")
+        if len(set(v)) != len(v):
+            raise ConfigError("", v, "formations must be distinct")
+        return v
+
+    @field_validator("formation_control")
+    @classmethod
+    def _fcontrol(cls, v: dict) -> dict:
+        for name in v:
+            if name not in formation_table.names():
+                raise ConfigError(f"{name}", name, f"is not a formation: one of {', '.join(formation_table.names())}")
+        return v
 
     @field_validator("robots")
     @classmethod
@@ -168,13 +218,30 @@ class SwarmSpec(_Model):
         control = dict(self.control)
         params = _control_params(control, "control")
         _check_law(params, law, "control")
+        for name, extra in self.formation_control.items():
+            if not isinstance(extra, dict):
+                raise ConfigError(f"formation_control.{name}", extra, "must be a table of control parameters")
+            fparams = _control_params({**control, **extra, "formation": name}, f"formation_control.{name}")
+            _check_law(fparams, law, f"formation_control.{name}")
         for i, d1 in enumerate(self.d1_m):
             if d1 != "law":
                 try:
                     ControlParams.from_dict({**control, "d1_m": d1}, origin="control")
                 except ConfigError as exc:
                     raise ConfigError(f"d1_m[{i}]", d1, f"with the control table: {exc.field}: {exc.reason}") from None
+        if self.source_region is not None:
+            if self.release_region is not None:
+                raise ConfigError("source_region", self.source_region.model_dump(),
+                                  "give release_region or source_region, not both")
+            if self.release_box_m is None:
+                raise ConfigError("source_region", self.source_region.model_dump(), "needs release_box_m")
+        elif self.release_region is None:
+            raise ConfigError("release_region", None, "required (or give source_region and release_box_m)")
         return self
+
+    def control_for(self, formation: str) -> dict:
+        """The extra control parameters of one formation's trials (formation_control)."""
+        return dict(self.formation_control.get(formation, {}))
 
 
 def _control_params(control: dict, origin: str) -> ControlParams:
@@ -199,18 +266,39 @@ class EstablishedSpec(_Model):
     nn_max_rel_error: float = Field(0.3, gt=0)
     #: the condition must hold this long (s); the formation time is the end of that stretch
     hold_s: float = Field(2.0, ge=0, le=MAX_TRIAL_S)
+    #: "shape": each formation's own test above; "settled": one group and no robot moving (the
+    #: same for every formation, swarmd.control.formations)
+    rule: Literal["shape", "settled"] = "shape"
+    #: settled: the largest mean speed a robot may keep through the hold (m/s)
+    settle_mps: float = Field(0.02, gt=0)
 
 
 class TrialSpec(_Model):
-    #: seconds after the formation is established within which a detection is a success
+    #: seconds after the formation is established: the window every rule judges
     time_limit_s: float = Field(60.0, gt=0, le=MAX_TRIAL_S)
     #: a formation not established after this long: the trial fails (established = False)
     max_formation_s: float = Field(600.0, gt=0, le=MAX_TRIAL_S)
-    success: Literal[SUCCESS_RULES] = SUCCESS_RULES[0]  # type: ignore[valid-type]
+    #: the rule (swarmd.rules) whose verdict is the trial's success; all are recorded and reported
+    success: str = "any-robot"
+    #: S_th of the fused and per-robot rules
+    s_th: float = Field(0.35, gt=0, lt=1)
+    #: score each recorded formation against a grid of virtual sources over swarm.source_region
+    #: (Gaussian plume under a steady wind only), at this spacing (m); 0 = no
+    virtual_spacing_m: float = Field(0.25, ge=0)
     record_trajectory: bool = True
     #: keep every n-th tick of the trajectory (1 = all)
     trajectory_stride: int = Field(1, ge=1)
     established: EstablishedSpec = Field(default_factory=EstablishedSpec)
+
+    @field_validator("success")
+    @classmethod
+    def _rule(cls, v):
+        return check_rule(v, "")
+
+    @field_validator("s_th")
+    @classmethod
+    def _sth(cls, v):
+        return check_s_th(v, "")
 
 
 class HardwareWindSpec(_Model):
@@ -309,13 +397,18 @@ class CampaignSpec(_Model):
         if self.arena.map is None and not (0 <= x <= w and 0 <= y <= h):
             raise ConfigError("source.xy", [x, y], f"outside the arena [0, {w:g}] x [0, {h:g}]")
         r = self.swarm.release_region
-        if self.arena.map is None and not (0 <= r.xmin and r.xmax <= w and 0 <= r.ymin and r.ymax <= h):
-            raise ConfigError(
-                "swarm.release_region", list(r.as_tuple()), f"outside the arena [0, {w:g}] x [0, {h:g}]"
-            )
-        box = self.swarm.release_box_m
-        if box is not None and (box > r.xmax - r.xmin or box > r.ymax - r.ymin):
-            raise ConfigError("swarm.release_box_m", box, "larger than the release region")
+        if r is not None:
+            if self.arena.map is None and not (0 <= r.xmin and r.xmax <= w and 0 <= r.ymin and r.ymax <= h):
+                raise ConfigError(
+                    "swarm.release_region", list(r.as_tuple()), f"outside the arena [0, {w:g}] x [0, {h:g}]"
+                )
+            box = self.swarm.release_box_m
+            if box is not None and (box > r.xmax - r.xmin or box > r.ymax - r.ymin):
+                raise ConfigError("swarm.release_box_m", box, "larger than the release region")
+        else:
+            self._check_source_region()
+        self._check_d1_bodies()
+        self._check_ranges()
         if self.mode == "hardware":
             if self.hardware is None:
                 raise ConfigError("hardware", None, "mode 'hardware' needs a [hardware] table")
@@ -329,6 +422,66 @@ class CampaignSpec(_Model):
                 )
         return self
 
+    def robot_radius_m(self) -> float:
+        """The robot's radius: [world.robot] radius_m, else the simulator's default body (sim) or
+        the controller's robot_radius_m (hardware)."""
+        robot = self.world.get("robot") if isinstance(self.world, dict) else None
+        if isinstance(robot, dict) and isinstance(robot.get("radius_m"), (int, float)):
+            return float(robot["radius_m"])
+        if self.mode == "hardware":
+            return float(ControlParams.from_dict(dict(self.swarm.control)).robot_radius_m)
+        return SIM_ROBOT_RADIUS_M
+
+    def _check_d1_bodies(self) -> None:
+        """No D1 below the robot's diameter: the bodies would touch before the spacing is reached."""
+        from swarmd.law import resolve_law
+
+        diameter = 2.0 * self.robot_radius_m()
+        law = resolve_law(self.swarm.law)
+        for i, d1 in enumerate(self.swarm.d1_m):
+            if d1 == "law":
+                for u in self.wind.speeds_mps:
+                    v = float(law.d1(min(max(u, law.wind_min_mps), law.wind_max_mps)))
+                    if v < diameter:
+                        raise ConfigError(f"swarm.d1_m[{i}]", d1, f"the law gives D1 = {v:.3g} m at {u:g} m/s, below "
+                                          f"the robot's diameter {diameter:g} m")
+            elif d1 < diameter:
+                raise ConfigError(f"swarm.d1_m[{i}]", d1, f"below the robot's diameter {diameter:g} m")
+
+    def _check_source_region(self) -> None:
+        """Every release box the source region implies lies inside the arena."""
+        sr = self.swarm.source_region
+        w, h = self.arena.width_m, self.arena.height_m
+        half = 0.5 * float(self.swarm.release_box_m)
+        for corner in release_corners(self):
+            x, y = corner
+            if not (half <= x <= w - half and half <= y <= h - half):
+                raise ConfigError("swarm.source_region", sr.model_dump(),
+                                  f"puts the swarm's {2 * half:g} m release box at ({x:.2f}, {y:.2f}), outside the "
+                                  f"arena [0, {w:g}] x [0, {h:g}]")
+
+    def _check_ranges(self) -> None:
+        """A formation that needs a wider neighbourhood (formations table range_d1) gets it."""
+        from swarmd.law import resolve_law
+
+        law = resolve_law(self.swarm.law)
+        for name in self.swarm.formations:
+            need = formation_table.get(name).range_d1
+            if need is None:
+                continue
+            control = {**self.swarm.control, **self.swarm.control_for(name)}
+            params = ControlParams.from_dict({k: v for k, v in control.items() if k != "d1_m"})
+            for n in self.swarm.robots:
+                for d1 in self.swarm.d1_m:
+                    for u in self.wind.speeds_mps:
+                        d = params.distances_for_d1(float(law.d1(min(max(u, law.wind_min_mps), law.wind_max_mps)))
+                                                    if d1 == "law" else float(d1))
+                        if d[2] < need(n) * d[0]:
+                            raise ConfigError(f"swarm.formation_control.{name}.delta_d_factor",
+                                              control.get("delta_d_factor", params.delta_d_factor),
+                                              f"{n} robots in the {name} formation need Delta_d >= {need(n):.2f} D1 "
+                                              f"(D1 = {d[0]:.3g} m gives Delta_d = {d[2]:.3g} m)")
+
     # ----------------------------------------------------------------- derived
     def canonical_json(self) -> str:
         return json.dumps(self.model_dump(mode="json", by_alias=True), sort_keys=True, separators=(",", ":"))
@@ -340,6 +493,16 @@ class CampaignSpec(_Model):
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise ConfigError("--repeats", n, "must be an integer >= 1")
         return self.model_copy(update={"repetitions": n})
+
+
+def release_corners(spec: CampaignSpec) -> list[tuple[float, float]]:
+    """Centres of the release box at the four corners of swarm.source_region (world frame)."""
+    sr = spec.swarm.source_region
+    th = spec.wind.direction_rad
+    e = (math.cos(th), math.sin(th))
+    n = (-e[1], e[0])
+    sx, sy = spec.source.xy
+    return [(sx + d * e[0] - c * n[0], sy + d * e[1] - c * n[1]) for d in sr.upwind_m for c in sr.crosswind_m]
 
 
 def _error(exc: ValidationError, data: Any) -> ConfigError:
