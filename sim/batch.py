@@ -47,9 +47,10 @@ MAX_ROBOTS = 200_000
 
 
 def _batch_key(setup: TrialSetup) -> str:
-    """Setups that may step together: everything equal but the seed and the release region."""
+    """Setups that may step together: everything equal but the seed, the release region and the
+    virtual sources the recorder scores the formation against (placed around the release)."""
     d = asdict(setup)
-    for k in ("seed", "release_region"):
+    for k in ("seed", "release_region", "virtual_sources"):
         d.pop(k)
     return repr(sorted(d.items()))
 

@@ -35,7 +35,7 @@ from swarmd.rules import DetectionWindow, check_rule, check_s_th, decide_rates
 from swarmd.science.coverage import DEFAULT_S_TH
 
 #: seconds between the formation samples a virtual-source score averages over
-VIRTUAL_SAMPLE_S = 1.0
+VIRTUAL_SAMPLE_S = 5.0
 #: the most virtual sources one trial is scored against
 MAX_VIRTUAL_SOURCES = 20_000
 
@@ -384,11 +384,12 @@ class TrialRecorder:
             "rule": self.rule,
             "rules": self.window.decisions(self.setup.s_th),
             "window": self.window.summary(self.setup.s_th),
-            "window_complete": self.window.complete(self.t),
+            "window_complete": self.window.complete(max(self.t, float(sim_seconds))),
             "source_offset_m": self.source_offset(cfg),
             "virtual": (score_virtual_sources(cfg, self.setup.virtual_sources, np.array(self.samples),
                                               self.window_ticks, self.setup.s_th)
-                        if self.setup.virtual_sources is not None and self.window.complete(self.t) else None),
+                        if self.setup.virtual_sources is not None
+                        and self.window.complete(max(self.t, float(sim_seconds))) else None),
             "formation_error": line_metrics,
             "formation_metric": final_metrics,
             "formation_metric_label": self.formation.metric_label,

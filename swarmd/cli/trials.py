@@ -58,11 +58,16 @@ def register(subparsers) -> None:
                      help="export this trial's trajectory instead")
     exp.set_defaults(func=cmd_export)
 
-    rep = sub.add_parser("report", help="success rates with 95%% Wilson intervals, tables and plots")
+    rep = sub.add_parser("report", help="success rates by rule with 95%% intervals and the model's prediction, "
+                                         "pooled comparisons, tables and plots")
     rep.add_argument("--db", required=True)
     rep.add_argument("--campaign", type=int_at_least("--campaign", 1))
-    rep.add_argument("--out", help="directory for table.{json,csv,md} and the PNG plots")
-    rep.add_argument("--json", action="store_true", help="print the table as JSON on stdout")
+    rep.add_argument("--out", help="directory for table.{json,csv,md}, comparisons.{json,md} and the PNG plots")
+    rep.add_argument("--json", action="store_true", help="print the table as JSON on stdout (one row per "
+                                                         "configuration and rule)")
+    rep.add_argument("--comparisons", action="store_true",
+                     help="print the pooled comparisons (formation against formation, with tests) as JSON")
+    rep.add_argument("--rule", help="only this rule (fused, per-robot, any-robot); default all")
     rep.set_defaults(func=cmd_report)
 
 
@@ -150,9 +155,21 @@ def cmd_check(args) -> int:
                           "configurations": [{"key": c.key, "d1_m": c.d1_m} for c in configs]}, indent=2))
         return 0
     print(f"{spec.name}: {len(configs)} configurations x {spec.repetitions} repetitions = "
-          f"{len(configs) * spec.repetitions} trials ({spec.mode})")
+          f"{len(configs) * spec.repetitions} trials ({spec.mode}); success by the {spec.trial.success} rule")
+    sr = spec.swarm.source_region
+    if sr is not None and spec.mode == "sim":
+        from swarmd.supervisor.expect import campaign_footprint, expected
+
+        fp = campaign_footprint(spec)
+        print(f"  source region: upwind {sr.upwind_m[0]:g} to {sr.upwind_m[1]:g} m, across {sr.crosswind_m[0]:g} to "
+              f"{sr.crosswind_m[1]:g} m of the release point; the formations' footprints by the model: upwind "
+              f"{fp[0]:.2f} to {fp[1]:.2f} m, across {fp[2]:.2f} to {fp[3]:.2f} m")
     for c in configs:
-        print(f"  {c.key}  (D1 = {c.d1_m:.3f} m)")
+        model = ""
+        if sr is not None and spec.mode == "sim":
+            m = expected(spec, c)
+            model = "; model: " + ", ".join(f"{r} {v:.3f}" for r, v in m.items())
+        print(f"  {c.key}  (D1 = {c.d1_m:.3f} m{model})")
     return 0
 
 
@@ -244,9 +261,11 @@ def cmd_show(args) -> int:
             return 0
         table = success_table(store.iter_trials_for_stats(camp["id"]))
         _print_rows(
-            ["plume", "wind", "robots", "formation", "D1_m", "law", "trials", "successes", "rate", "ci_low", "ci_high"],
+            ["plume", "wind", "robots", "formation", "D1_m", "law", "rule", "trials", "successes", "rate", "ci_low",
+             "ci_high", "virtual"],
             [[r["plume"], r["wind_mps"], r["robots"], r["formation"], r["d1_m"], "yes" if r["d1_is_law"] else "",
-              r["trials"], r["successes"], r["rate"], r["ci_low"], r["ci_high"]] for r in table],
+              r["rule"], r["trials"], r["successes"], r["rate"], r["ci_low"], r["ci_high"], r["virtual_rate"]]
+             for r in table],
             args.json, head,
         )
     return 0
@@ -275,15 +294,24 @@ def cmd_export(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from swarmd.supervisor.report import success_table, table_json, write_report
+    from swarmd.rules import check_rule
+    from swarmd.supervisor.report import campaign_table, comparisons, comparisons_json, table_json, write_report
 
-    if not args.out and not args.json:
-        raise ConfigError("--out", None, "give --out DIR, --json, or both")
+    if not args.out and not args.json and not args.comparisons:
+        raise ConfigError("--out", None, "give --out DIR, --json, --comparisons, or several")
+    rule = None if args.rule is None else check_rule(args.rule, "--rule")
     with _store(args.db) as store:
         camp = store.campaign(args.campaign)
+        table = None
         if args.out:
-            written = write_report(store, camp["id"], args.out)
-            print(f"wrote {args.out}/table.{{json,csv,md}} and {len(written['plots'])} plots", file=sys.stderr)
+            written = write_report(store, camp["id"], args.out, rule)
+            table = written["table"]
+            print(f"wrote {args.out}/table.{{json,csv,md}}, comparisons.{{json,md}} and {len(written['plots'])} plots",
+                  file=sys.stderr)
+        if table is None:
+            table = campaign_table(store, camp["id"], rule)
         if args.json:
-            print(table_json(success_table(store.iter_trials_for_stats(camp["id"]))))
+            print(table_json(table))
+        if args.comparisons:
+            print(comparisons_json(comparisons(table)))
     return 0

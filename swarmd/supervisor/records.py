@@ -518,7 +518,8 @@ class CampaignStore:
 
     def iter_trials_for_stats(self, campaign_id: int) -> Iterator[sqlite3.Row]:
         yield from self.db.execute(
-            "SELECT plume, wind_mps, robots, formation, d1_spec, d1_m, success FROM trial"
+            "SELECT config_key, plume, wind_mps, robots, formation, d1_spec, d1_m, success, established, outcome_json"
+            " FROM trial"
             " WHERE campaign_id = ? AND status = 'done' ORDER BY id",
             (campaign_id,),
         )

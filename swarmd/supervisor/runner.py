@@ -37,7 +37,9 @@ def check_worlds(spec: CampaignSpec) -> None:
       frames file loads (sim.plumes.frames);
     * every configuration's control parameters as the robots get them at the trial's reset
       (sim.trial.control_params: formation, D1, the world's robot limits and [swarm.control],
-      checked against the law).
+      checked against the law);
+    * swarm.source_region holds every configuration's footprint by the coverage model
+      (swarmd.supervisor.expect), so that no rate is that of a clipped footprint.
     """
     from sim.config import WorldConfig
     from sim.mapfile import load_map
@@ -77,6 +79,9 @@ def check_worlds(spec: CampaignSpec) -> None:
             field = exc.field.removeprefix("control.")
             field = field if field.startswith("swarm.") else f"swarm.control.{field}"
             raise ConfigError(f"{field} ({config.key})", exc.value, exc.reason) from None
+    from swarmd.supervisor.expect import check_source_region
+
+    check_source_region(spec)
 
 
 def _file_error(field: str, path: str, exc: ConfigError) -> ConfigError:
