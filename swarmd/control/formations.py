@@ -229,21 +229,21 @@ class EstablishmentDetector:
         self.established_at: float | None = None
         self.last_metrics: dict | None = None
 
-    def _settled(self, t: float, poses: np.ndarray, m: dict) -> bool:
-        """One group, and every robot within the settle tolerance of where the hold began."""
+    def _settled(self, t: float, poses: np.ndarray, m: dict) -> float | None:
+        """One group, and no robot farther than settle_mps x hold_s from where it stood when the
+        hold began; a robot that moves farther starts the hold again from there."""
         lim = self.limits
         if m.get("n_groups", 1) != 1:
-            self._anchor = None
-            return False
+            self._anchor, self._since = None, None
+            return None
         anchor = self._anchor
-        if anchor is None or anchor.shape != poses.shape:
-            self._anchor = poses.copy()
-            return True
-        moved = float(np.hypot(*(poses[:, :2] - anchor[:, :2]).T).max()) if len(poses) else 0.0
+        moved = (float(np.hypot(*(poses - anchor).T).max()) if anchor is not None and anchor.shape == poses.shape
+                 and len(poses) else math.inf)
         if moved > lim.settle_mps * lim.hold_s:
-            self._anchor = poses.copy()
-            return False
-        return True
+            self._anchor, self._since = poses.copy(), t
+        elif t - self._since >= lim.hold_s:
+            self.established_at = t
+        return self.established_at
 
     def update(self, t: float, positions) -> float | None:
         poses = np.asarray(positions, dtype=float)
@@ -252,8 +252,9 @@ class EstablishmentDetector:
                                                       self.limits)
         if self.established_at is not None:
             return self.established_at
-        ok = self._settled(t, poses, self.last_metrics) if self.limits.rule == "settled" else shape_ok
-        if not ok:
+        if self.limits.rule == "settled":
+            return self._settled(float(t), poses, self.last_metrics)
+        if not shape_ok:
             self._since = None
             return None
         if self._since is None:

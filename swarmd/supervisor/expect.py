@@ -64,18 +64,23 @@ class Prediction:
     """The model of one configuration: wind, class, k, Q, S_th, the layout, the window."""
 
     def __init__(self, formation: str, n: int, d1: float, *, wind_mps: float, stability: str, k: float,
-                 q_gps: float, s_th: float, window_samples: int):
+                 q_gps: float, s_th: float, window_samples: int, region=None):
         self.positions = layout(formation, n, d1)
         self.s_th = float(s_th)
         self.window_samples = int(window_samples)
         # the grid: every cell where some sensor has P > S_th / N (beyond it nothing is covered,
-        # swarmd.science.coverage), around the layout
+        # swarmd.science.coverage), around the layout, and the whole source region (the any-robot
+        # rule detects small P too)
         length, half = _reach(float(wind_mps), stability, float(k), float(q_gps), self.s_th / max(1, n))
         along, across = self.positions[:, 0], self.positions[:, 1]
         x_lo = along.min() - length - _PAD_M
         x_hi = along.max() + _PAD_M
         y_lo = across.min() - half - _PAD_M
         y_hi = across.max() + half + _PAD_M
+        if region is not None:
+            (u0, u1), (c0, c1) = region
+            x_lo, x_hi = min(x_lo, -u1 - _PAD_M), max(x_hi, -u0 + _PAD_M)
+            y_lo, y_hi = min(y_lo, c0 - _PAD_M), max(y_hi, c1 + _PAD_M)
         self._set_grid(x_lo, x_hi, y_lo, y_hi, wind_mps, stability, k, q_gps)
 
     def _set_grid(self, x_lo, x_hi, y_lo, y_hi, wind_mps, stability, k, q_gps) -> None:
@@ -109,9 +114,8 @@ class Prediction:
 
     def rates(self, upwind_m, crosswind_m) -> dict[str, float]:
         """Each rule's predicted success rate for a source uniform over the region (wind frame,
-        relative to the centroid). Cells of the region outside the grid are covered by no rule
-        (fused, per-robot) and contribute their any-robot probability as zero (the grid holds
-        every cell where a sensor has P > S_th/N; beyond it P is tiny)."""
+        relative to the centroid). The grid must hold the region (`prediction` builds it so);
+        outside the footprint no cell is covered by the fused or per-robot rule."""
         u0, u1 = (float(v) for v in upwind_m)
         c0, c1 = (float(v) for v in crosswind_m)
         area = (u1 - u0) * (c1 - c0)
@@ -139,9 +143,9 @@ def _world_numbers(params: dict) -> dict:
 
 
 @lru_cache(maxsize=512)
-def _prediction(formation, n, d1, wind_mps, stability, k, q_gps, s_th, samples) -> Prediction:
+def _prediction(formation, n, d1, wind_mps, stability, k, q_gps, s_th, samples, region) -> Prediction:
     return Prediction(formation, n, d1, wind_mps=wind_mps, stability=stability, k=k, q_gps=q_gps, s_th=s_th,
-                      window_samples=samples)
+                      window_samples=samples, region=region)
 
 
 def prediction(spec, config) -> Prediction:
@@ -150,8 +154,10 @@ def prediction(spec, config) -> Prediction:
 
     w = _world_numbers(trial_params(spec, config))
     samples = int(round(spec.trial.time_limit_s / w["dt"]))
+    sr = spec.swarm.source_region
+    region = None if sr is None else (tuple(sr.upwind_m), tuple(sr.crosswind_m))
     return _prediction(config.formation, int(config.robots), round(float(config.d1_m), 9), w["wind_mps"],
-                       w["stability"], w["k"], w["q_gps"], float(spec.trial.s_th), samples)
+                       w["stability"], w["k"], w["q_gps"], float(spec.trial.s_th), samples, region)
 
 
 def expected(spec, config) -> dict[str, float] | None:

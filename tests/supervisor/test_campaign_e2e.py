@@ -83,7 +83,10 @@ def test_small_campaign_end_to_end(tmp_path):
     report = _cli("report", "--db", str(db), "--out", str(tmp_path / "rep"), "--json")
     assert report.returncode == 0, report.stderr
     table = json.loads(report.stdout)
+    assert {r["rule"] for r in table} == {"fused", "per-robot", "any-robot"}
+    table = [r for r in table if r["rule"] == "any-robot"]
     assert sorted(r["formation"] for r in table) == ["hyperball", "line"] and all(r["trials"] == 2 for r in table)
+    assert all("model_expected" in r for r in table)
     assert list((tmp_path / "rep").glob("*.png"))
     # a second `run` of the same finished spec makes a new campaign; the same unfinished one is refused
     bad = _cli("run", str(tmp_path / "absent.toml"), "--db", str(db))
