@@ -192,3 +192,45 @@ def test_an_estop_ends_the_trial_and_is_recorded(tmp_path):
         assert ("c", "estop") in [(e["robot"], e["kind"]) for e in store.events(first["id"])]
         assert not robots.winds  # wind.source = "none": another process publishes it
         assert len(prompts) == 2  # the second trial's prompt was answered "q"
+
+
+class FlickeringRobots(Robots):
+    """The same line; robot c's sensor detects in every other state it sends (a rate of 0.5)."""
+
+    def _loop(self):
+        seq = 0
+        while not self.stop.is_set():
+            time.sleep(0.1)
+            if not self.started.is_set():
+                continue
+            seq += 1
+            for i, r in enumerate("abc"):
+                self.s.put(keys.state("lab", r), pack("state", {
+                    "robot": r, "seq": seq, "t": time.time(), "pose": [3.4, 1.0 + 0.5 * i, 0.0],
+                    "wind": [0.6, 0.0], "gas": 0.0, "detection": r == "c" and seq % 2 == 0}))
+
+
+def test_hardware_trial_judged_by_the_fused_rule_on_the_states(tmp_path):
+    """The supervisor keeps the same window as the simulator (swarmd.rules): each robot's states in
+    the minute after the formation are its samples."""
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    spec = _spec(endpoint)
+    spec = spec.model_copy(update={"trial": spec.trial.model_copy(update={"success": "fused", "time_limit_s": 3.0})})
+    with CampaignStore(tmp_path / "hw.sqlite") as store:
+        cid = store.create_campaign(spec)
+        runner = HardwareRunner(spec, store, operator=lambda p: "")
+        robots = FlickeringRobots(endpoint)
+        try:
+            (trial,) = store.pending(cid)
+            assert trial.params["rule"] == "fused"
+            attempt = store.mark_running(trial.id)
+            result = runner.run(trial, attempt)
+        finally:
+            robots.close()
+            runner.close()
+    window = result.outcome["window"]
+    rates = dict(zip("abc", window["rates"]))
+    assert rates["a"] == rates["b"] == 0.0 and 0.35 < rates["c"] < 0.65 and min(window["samples"]) >= 20
+    assert result.outcome["rules"] == {"fused": True, "per-robot": True, "any-robot": True}
+    assert result.outcome["rule"] == "fused" and result.success
+    assert result.wall_seconds >= result.time_to_formation_s + 3.0  # the whole window, not the first detection
