@@ -236,7 +236,7 @@ def _plot_group(table: list[dict], title: str, out: Path, law_d1: float | None =
             err = [[r["rate"] - r["ci_low"] for r in rows], [r["ci_high"] - r["rate"] for r in rows]]
             width = 0.55 * min((b - a for a, b in zip(x, x[1:])), default=0.4)
             colours = ["tab:orange" if r["d1_is_law"] else "tab:blue" for r in rows]
-            ax.bar(x, y, width=width, color=colours, alpha=0.55, yerr=err, capsize=3, ecolor="0.35",
+            ax.bar(x, y, width=width, color=colours, alpha=0.5, yerr=err, capsize=3, ecolor="0.6",
                    label="measured (real source)")
             for xi, r in zip(x, rows):
                 ax.annotate(f"{r['successes']}/{r['trials']}", (xi, r["ci_high"]), textcoords="offset points",
