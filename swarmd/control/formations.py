@@ -11,7 +11,8 @@ A formation is what the robot-to-robot part of the brain pulls the swarm into. E
   "error" is 0 at the ideal formation (for plots and reports);
 * `holds(metrics, d1, limits)`: is the formation in place right now (its own shape test)?
 * `layout(n, d1)`: its ideal layout, wind frame (along, across), for the coverage model's
-  prediction beside a measured rate (swarmd/supervisor/report.py);
+  prediction beside a measured rate (swarmd/supervisor/expect.py), or None: where the
+  formation's own forces settle the robots (the hyperball);
 * `range_d1(n)`: the neighbourhood (Delta_d) n robots need, in units of D1, if more than the default;
 * `per_robot`: its pair forces read each robot's whole neighbourhood (below).
 
@@ -82,8 +83,9 @@ class Formation:
     holds: Callable[[dict, float, EstablishLimits], bool]
     #: axis label of the metric's "error" in plots
     metric_label: str
-    #: the ideal layout of n robots at spacing d1, wind frame (along, across) (n, 2)
-    layout: Callable[[int, float], np.ndarray]
+    #: the ideal layout of n robots at spacing d1, wind frame (along, across) (n, 2); None: where
+    #: the formation's own forces settle them (swarmd.supervisor.expect relaxes them)
+    layout: Callable[[int, float], np.ndarray] | None
     #: the neighbourhood range n robots need, in D1 (None: the controller's default suffices)
     range_d1: Callable[[int], float] | None = None
     #: pair_forces also takes owner= (E,) and mask= (E,): each robot's edges, to read its neighbourhood
@@ -129,32 +131,6 @@ def _hyperball_metric(positions, wind_dir, d1) -> dict:
     return m
 
 
-def _hyperball_layout(n: int, d1: float) -> np.ndarray:
-    """Where the hyperball's own forces settle n robots (default gains, Delta_d = 2.5 D1): relaxed
-    from a triangular lattice of side D1 by the brain's formation forces (deterministic)."""
-    from swarmd.control.brain import swarm_formation_forces
-    from swarmd.control.params import ControlParams
-    from swarmd.law import EQ9
-
-    n = int(n)
-    if n < 2:
-        return np.zeros((n, 2))
-    # a hexagonal patch: the n lattice points nearest the origin, in a fixed order
-    r = int(math.ceil(math.sqrt(n))) + 2
-    i, j = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1))
-    pts = np.column_stack([(i + 0.5 * j).ravel(), (j * math.sqrt(3) / 2).ravel()])
-    order = np.lexsort((pts[:, 1], pts[:, 0], np.round(np.hypot(pts[:, 0], pts[:, 1]), 9)))
-    pos = pts[order[:n]] * d1
-    params = ControlParams(formation="hyperball", d1_m=float(d1))
-    for _ in range(4000):
-        f = swarm_formation_forces(pos, np.array([1.0, 0.0]), params, EQ9)
-        step = np.clip(0.002 * d1 * f, -0.01 * d1, 0.01 * d1)
-        pos = pos + step
-        if np.abs(step).max() < 1e-7 * d1:
-            break
-    return pos - pos.mean(axis=0)
-
-
 def _staggered_pair_forces(p_ij, u, d1, d2, dd, params, owner=None, mask=None) -> np.ndarray:
     return staggered.staggered_pair_forces(p_ij, u, d1, params.d2_factor, params.mu1, params.mu2, params.mu3,
                                            params.softening_factor, owner, mask)
@@ -181,7 +157,7 @@ register(Formation(
 register(Formation(
     "hyperball", "the isotropic baseline of section 4.1.4 (Gazi & Passino 2004)",
     _hyperball_pair_forces, _hyperball_metric, _hyperball_holds,
-    "nearest-neighbour error (mean |nn - D1| / D1)", _hyperball_layout,
+    "nearest-neighbour error (mean |nn - D1| / D1)", None,
 ))
 register(Formation(
     "staggered", "two cross-wind rows, D1/2 apart across and 5 D1 along the wind (the model's free layout)",

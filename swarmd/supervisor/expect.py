@@ -33,10 +33,39 @@ CELL_M = 0.1
 _PAD_M = 1.0
 
 
+def relaxed_layout(formation: str, n: int, d1: float) -> np.ndarray:
+    """Where a formation's own forces settle n robots (default gains, every robot seeing every
+    other, wind along +x): relaxed by the brain's formation forces from a triangular lattice of
+    side D1 (deterministic). The hyperball's layout: 10 robots settle with nearest neighbours at
+    0.74 D1, 5 at 0.87 D1, 3 in a triangle of side D1."""
+    from swarmd.control.brain import swarm_formation_forces
+    from swarmd.control.params import ControlParams
+    from swarmd.law import EQ9
+
+    n = int(n)
+    if n < 2:
+        return np.zeros((n, 2))
+    r = int(math.ceil(math.sqrt(n))) + 2
+    i, j = np.meshgrid(np.arange(-r, r + 1), np.arange(-r, r + 1))
+    pts = np.column_stack([(i + 0.5 * j).ravel(), (j * math.sqrt(3) / 2).ravel()])
+    order = np.lexsort((pts[:, 1], pts[:, 0], np.round(np.hypot(pts[:, 0], pts[:, 1]), 9)))
+    pos = pts[order[:n]] * d1
+    params = ControlParams(formation=formation, d1_m=float(d1))
+    for _ in range(4000):
+        step = np.clip(0.002 * d1 * swarm_formation_forces(pos, np.array([1.0, 0.0]), params, EQ9),
+                       -0.01 * d1, 0.01 * d1)
+        pos = pos + step
+        if np.abs(step).max() < 1e-7 * d1:
+            break
+    return pos
+
+
 @lru_cache(maxsize=256)
 def _layout(formation: str, n: int, d1: float) -> np.ndarray:
     """The ideal layout, wind frame (along downwind, across to the left), centroid at 0."""
-    lay = np.asarray(formations.get(formation).layout(int(n), float(d1)), dtype=float).reshape(-1, 2)
+    f = formations.get(formation)
+    lay = relaxed_layout(formation, n, d1) if f.layout is None else f.layout(int(n), float(d1))
+    lay = np.asarray(lay, dtype=float).reshape(-1, 2)
     return lay - lay.mean(axis=0)
 
 

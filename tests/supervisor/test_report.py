@@ -166,3 +166,17 @@ def test_hardcoded_panels_are_gone():
     finally:
         report._plot_group = real
     assert titles == ["line", "staggered"]
+
+
+def test_hyperball_layout_is_where_its_own_forces_settle():
+    from swarmd.control import ControlParams, swarm_formation_forces
+    from swarmd.control.metrics import nearest_neighbour_metrics
+    from swarmd.law import EQ9
+    from swarmd.supervisor.expect import layout
+
+    assert formations.get("hyperball").layout is None  # relaxed, not drawn
+    for n, nn in ((3, 1.0), (5, 0.873), (10, 0.737)):
+        pos = layout("hyperball", n, 1.0)
+        assert nearest_neighbour_metrics(pos, 1.0)["nn_mean_m"] == pytest.approx(nn, abs=2e-3)
+        f = swarm_formation_forces(pos, [1.0, 0.0], ControlParams(formation="hyperball", d1_m=1.0), EQ9)
+        assert np.abs(f).max() < 5e-3 and np.allclose(pos.mean(axis=0), 0.0)
