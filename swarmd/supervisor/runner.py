@@ -37,7 +37,9 @@ def check_worlds(spec: CampaignSpec) -> None:
       frames file loads (sim.plumes.frames);
     * every configuration's control parameters as the robots get them at the trial's reset
       (sim.trial.control_params: formation, D1, the world's robot limits and [swarm.control],
-      checked against the law).
+      checked against the law);
+    * swarm.source_region holds every configuration's footprint by the coverage model
+      (swarmd.supervisor.expect), so that no rate is that of a clipped footprint.
     """
     from sim.config import WorldConfig
     from sim.mapfile import load_map
@@ -70,12 +72,16 @@ def check_worlds(spec: CampaignSpec) -> None:
             frames_done.add(world.plume.path)
         # what the robots run the trial with (the agents' reset, the batch engine's brain)
         try:
-            control_params(spec.swarm.control, TrialSetup(formation=config.formation, d1_m=config.controller_d1),
+            control_params(spec.swarm.control, TrialSetup(formation=config.formation, d1_m=config.controller_d1,
+                                                          control=spec.swarm.control_for(config.formation)),
                            world, law)
         except ConfigError as exc:
             field = exc.field.removeprefix("control.")
             field = field if field.startswith("swarm.") else f"swarm.control.{field}"
             raise ConfigError(f"{field} ({config.key})", exc.value, exc.reason) from None
+    from swarmd.supervisor.expect import check_source_region
+
+    check_source_region(spec)
 
 
 def _file_error(field: str, path: str, exc: ConfigError) -> ConfigError:
@@ -91,8 +97,9 @@ _NOT_STORED = ("trajectory", "world", "events")
 
 def result_from_outcome(outcome: dict[str, Any]) -> TrialResult:
     """An engine's outcome dict (sim/trial.py) -> TrialResult. Success is the recorder's
-    detected_within_limit: it watches every tick and applies the rule of
-    swarmd.control.formations."""
+    detected_within_limit: the verdict of the trial's rule (swarmd.rules) on the window after the
+    formation was established (swarmd.control.formations); every rule's verdict stays in the
+    outcome ("rules")."""
     established = bool(outcome.get("established"))
     t_form = outcome.get("time_to_formation_s")
     first = outcome.get("first_detection") or None
@@ -116,12 +123,18 @@ def setup_of(trial: TrialRow):
     """The TrialSetup of a planned trial (both engines)."""
     from sim.trial import TrialSetup
 
+    from swarmd.science.coverage import DEFAULT_S_TH
+
     p = trial.params
     return TrialSetup(
         seed=int(trial.seed), formation=trial.formation, d1_m=p["d1_m"], world=p["world"],
         release_region=tuple(p["release_region"]), time_limit_s=float(p["time_limit_s"]),
         max_formation_s=float(p["max_formation_s"]), record_trajectory=bool(p["record_trajectory"]),
         trajectory_stride=int(p.get("trajectory_stride", 1)), established=dict(p["established"]),
+        control=dict(p.get("formation_control") or {}), rule=p.get("rule", "any-robot"),
+        s_th=float(p.get("s_th", DEFAULT_S_TH)), virtual_sources=p.get("virtual_sources"),
+        # every rule judges the whole window, so a trial is not cut short by its first detection
+        stop_on_success=False,
     )
 
 
