@@ -60,6 +60,10 @@ def test_fixed_endpoint_is_served(tmp_path):
         (["sim", "--stability", "Z"], "plume.stability='Z'"),
         (["sim", "--endpoint", "localhost:7447"], "localhost:7447"),
         (["sim", "--law", "/no/such/law.json"], "/no/such/law.json"),
+        (["sim", "--agents-per-process", "0"], "--agents-per-process='0'"),
+        (["sim", "--agents-per-process", "many"], "--agents-per-process='many'"),
+        (["sim", "--engine", "batch", "--agents-per-process", "2"], "--agents-per-process='2'"),
+        (["sim", "--laser-beams", "0"], "--laser-beams"),
     ],
 )
 def test_bad_flags_name_the_flag(argv, needle, capsys, tmp_path):

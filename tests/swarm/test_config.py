@@ -23,6 +23,8 @@ BASE = {"robot_id": "r01", "swarm_id": "lab"}
         ({**BASE, "control": {"n_obs": 3}}, "control.n_obs", 3),
         ({**BASE, "law": {"name": "/nonexistent/law.json"}}, "law.name", "/nonexistent/law.json"),
         ({"swarm_id": "lab"}, "robot_id", None),
+        ({**BASE, "agent": {"cell_m": 0.5}}, "agent.cell_m", 0.5),  # smaller than Delta_d
+        ({**BASE, "agent": {"cell_m": 0}}, "agent.cell_m", 0),
     ],
 )
 def test_bad_field_named(data, field, value):
