@@ -106,12 +106,15 @@ class SimSwarm:
         for k in range(0, len(self.robot_ids), m):
             group = self.robot_ids[k : k + m]
             self.agents.spawn_group({rid: self.agent_config(rid) for rid in group})
-        missing = self.server.wait_for_robots(self.robot_ids, self.start_timeout_s, self.agents.running)
+        # stop waiting as soon as an awaited agent's process has died (killed or crashed at start)
+        missing = self.server.wait_for_robots(self.robot_ids, self.start_timeout_s,
+                                              lambda: all(self.agents.alive(r) for r in self.robot_ids))
         if missing:
-            logs = "; ".join(self.agents.tail(r) for r in sorted(missing)[:2])
+            dead = sorted(r for r in self.robot_ids if not self.agents.alive(r))
+            logs = "; ".join(self.agents.tail(r) for r in (dead or sorted(missing))[:2])
             self.close()
-            raise SwarmdError(f"agents {', '.join(sorted(missing))} did not come up within "
-                              f"{self.start_timeout_s:.0f} s: {logs}")
+            why = f"exited at start ({', '.join(dead)})" if dead else f"did not come up within {self.start_timeout_s:.0f} s"
+            raise SwarmdError(f"agents {', '.join(sorted(missing))} {why}: {logs}")
 
     def _before_agents(self) -> None:
         """Hook for the emulated-devices swarm (devices must exist before the agents open them)."""
