@@ -231,7 +231,7 @@ def test_gas_detection_in_the_plume():
 
 
 def test_pose_fix_restarts_odometry_and_no_pose_refuses_to_move(rig):
-    """(Pose fixes reach the driver through the agent: tests/agent/test_protocol2.py.)"""
+    """(Pose fixes reach the driver through the agent: tests/swarmd/test_agent_protocol2.py)"""
     drv = rig.driver(pose={"source": "odometry"})  # no initial pose
     drv.open()
     try:

@@ -16,7 +16,7 @@ from sim.trial import TrialSetup
 from swarmd.supervisor.records import CampaignStore
 from swarmd.trajectory import TRAJECTORY_COLUMNS
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 SPEC = """
 name = "traj"
 master_seed = 5

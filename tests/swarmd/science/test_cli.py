@@ -10,7 +10,7 @@ from swarmd.cli.science import run_demo
 from swarmd.law import SpacingLaw
 from swarmd.science.coverage import CoverageModel
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 OPTIMIZE_FIELDS = {"positions", "coverage_m2", "spacing_mean_m", "spacing_std_m", "downwind_spread_m",
                    "evaluations", "seconds"}

@@ -79,7 +79,7 @@ def test_sigkill_mid_write_leaves_no_half_trial(tmp_path, small_spec_text):
     with CampaignStore(db) as store:
         cid = store.create_campaign(load_spec(spec_path))
         total = store.counts(cid)["total"]
-    env = dict(os.environ, PYTHONPATH=str(HERE.parents[1]))
+    env = dict(os.environ, PYTHONPATH=str(HERE.parents[2]))
     for kill_after in (0.35, 0.6, 0.9):
         proc = subprocess.Popen([sys.executable, str(HERE / "_writer.py"), str(db), str(cid)],
                                 stdout=subprocess.PIPE, env=env)

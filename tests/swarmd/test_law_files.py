@@ -1,6 +1,6 @@
 """Law files: every bad one is one ConfigError naming the config field, the file, and the law's own
 field and value, through the API and `swarmd --check` (exit status 2); the campaign spec's
-swarm.law is tested with the other spec checks (tests/supervisor/test_spec_deep.py)."""
+swarm.law is tested with the other spec checks (tests/swarmd/supervisor/test_spec_deep.py)."""
 
 import json
 import os

@@ -19,7 +19,7 @@ from swarmd.supervisor.executors import DaskExecutor, LocalExecutor, parse_execu
 from swarmd.supervisor.records import CampaignStore
 from swarmd.supervisor.spec import spec_from_dict
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 
 SPEC = """
 name = "batched"

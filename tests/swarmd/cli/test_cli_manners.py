@@ -1,5 +1,5 @@
 """CLI manners: progress bars only on a terminal (one helper makes every bar), every listing has
---json, `swarm ... | head` ends quietly (tests/console/test_ls.py has the live case)."""
+--json, `swarm ... | head` ends quietly (tests/swarmd/cli/test_ls.py has the live case)."""
 
 from __future__ import annotations
 

@@ -9,7 +9,7 @@ from swarmd.errors import ConfigError
 from swarmd.supervisor.plan import configurations, plan_trials, world_overrides
 from swarmd.supervisor.spec import load_spec, spec_from_dict
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 
 
 def _bad(small_spec_text, edit):

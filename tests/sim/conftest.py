@@ -8,7 +8,3 @@ def swarm3():
     """Three real agent processes around one sim server, reused by the tests of a module."""
     with SimSwarm(3, {"wind": {"speed_mps": 5.0}}, seed=1) as s:
         yield s
-
-
-def pytest_configure(config):
-    config.addinivalue_line("markers", "slow: a longer end-to-end run (still part of the suite)")

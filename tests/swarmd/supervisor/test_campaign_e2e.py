@@ -15,7 +15,7 @@ from pathlib import Path
 
 from swarmd.supervisor.records import CampaignStore
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 
 SPEC = """
 name = "e2e"
