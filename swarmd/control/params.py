@@ -36,7 +36,7 @@ class ControlParams(BaseModel):
     )
 
     # --- formation (eqs 10-15, and the hyperball baseline) ---
-    #: a name in the formations table (swarmd.control.formations): "line" or "hyperball"
+    #: a name in the formations table (swarmd.control.formations): "line", "hyperball", "staggered"
     formation: str = "line"
     # Config key "d1_m"; attribute d1_fixed_m (the name d1_m is the method D1(U)). None: the law.
     d1_fixed_m: float | None = Field(default=None, gt=0, alias="d1_m")
