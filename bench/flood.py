@@ -3,8 +3,8 @@
     python -m bench.flood [--rate 10000] [--seconds 20]
 
 Three real agents around the sim server (the processes engine). A forger on the same router
-publishes `--rate` messages a second for `--seconds`: states from ever-new robot ids (the table
-that used to grow without end) and events on a member's key (the server's event log). Printed:
+publishes `--rate` messages a second for `--seconds`: states from ever-new robot ids in
+the cell where the agents stand (their peer tables used to grow without end) and events on a member's key (the server's event log). Printed:
 each agent's and the sim server's RSS before, at the end of the flood and after, and the tick
 rate before, during and after (ticks per wall second, from the lockstep loop itself).
 """
@@ -43,6 +43,7 @@ def main(argv=None) -> int:
     from sim.trial import TrialSetup
     from swarmd import keys
     from swarmd.messages import pack
+    from swarmd.scope import cell_of
     from swarmd.zenoh_config import loopback_settings, to_zenoh_config
 
     phases = {"before": (0.0, args.quiet_s), "during": (args.quiet_s, args.quiet_s + args.seconds),
@@ -64,6 +65,11 @@ def main(argv=None) -> int:
             start, end = t0 + phases["during"][0], t0 + phases["during"][1]
             while time.monotonic() < start:
                 time.sleep(0.01)
+            # the forged states go where the agents listen: the cell robot r00 stands in (scoped
+            # subscriptions would filter states published anywhere else before they reach an agent)
+            x, y, _ = swarm.server.world.poses()["r00"]
+            cell = cell_of(x, y, swarm.cell_m)
+            fx, fy = (cell[0] + 0.5) * swarm.cell_m, (cell[1] + 0.5) * swarm.cell_m
             with zenoh.open(to_zenoh_config(loopback_settings("client", connect=[swarm.endpoint]))) as s:
                 n = 0
                 batch = max(1, args.rate // 100)
@@ -73,8 +79,8 @@ def main(argv=None) -> int:
                         n += 1
                         if n % 2:
                             rid = f"x{n}"
-                            s.put(keys.state(sid, rid), pack("state", {"robot": rid, "seq": n, "tick": 0, "t": 0.0,
-                                  "pose": [15.0, 20.0, 0.0], "wind": [5.0, 0.0], "gas": 0.0, "detection": False}))
+                            s.put(keys.state_in_cell(sid, rid, cell), pack("state", {"robot": rid, "seq": n, "tick": 0, "t": 0.0,
+                                  "pose": [fx, fy, 0.0], "wind": [5.0, 0.0], "gas": 0.0, "detection": False}))
                         else:
                             s.put(keys.event(sid, "r01"), pack("event", {"robot": "r01", "t": 0.0,
                                                                          "kind": "detection", "detail": f"f{n}"}))
