@@ -43,6 +43,11 @@ log = logging.getLogger("sim.processes")
 MAX_ROBOTS = 300
 
 
+#: how long a trial's reset waits for every robot's answer, and how often it is re-sent meanwhile
+RESET_TIMEOUT_S = 30.0
+RESET_RESEND_S = 2.0
+
+
 class SimSwarm:
     """The sim server plus N agent processes. Use as a context manager."""
 
@@ -173,8 +178,14 @@ class SimSwarm:
         self._trials += 1
         trial_id = f"{self.swarm_id}-{self._trials}"
         params = trial_params(setup, cfg)
-        srv.control("reset", params, trial=trial_id)
-        missing = srv.wait_events("reset", trial_id, ids, 30.0)
+        # the reset is re-sent every RESET_RESEND_S until every robot has answered: with hundreds of
+        # agents starting at once, a robot's control subscription can reach the router after its
+        # token, and a control message published in between is not delivered to it
+        deadline = time.monotonic() + RESET_TIMEOUT_S
+        missing = set(ids)
+        while missing and time.monotonic() < deadline:
+            srv.control("reset", params, trial=trial_id)
+            missing = srv.wait_events("reset", trial_id, ids, min(RESET_RESEND_S, max(0.0, deadline - time.monotonic())))
         if missing:
             raise SwarmdError(f"agents {', '.join(sorted(missing))} did not acknowledge the trial reset")
         bad = srv.events_of("fault", f"bad_params[{trial_id}]")  # from this trial's members only

@@ -71,6 +71,8 @@ class SimServer:
         self.late_ticks = 0  # ticks that went on without some robot's command (timeout)
         self.events: list[dict] = []  # every member's event received (validated), in arrival order
         self._event_counts: dict[tuple[str, str], int] = {}
+        #: (kind, detail) -> the robots that sent it: what wait_events asks, without scanning every event
+        self._event_senders: dict[tuple[str, str], set[str]] = {}
         self.status: dict[str, dict] = {}  # latest status message per member
         self._pubs: dict[str, object] = {}
         self._states: dict[str, tuple | None] = {}  # this tick: robot -> cell of its state (None: no cell)
@@ -165,6 +167,7 @@ class SimServer:
                 return
             self._event_counts[key] = n + 1
             self.events.append(ev)
+            self._event_senders.setdefault((ev["kind"], ev["detail"]), set()).add(ev["robot"])
             self._cond.notify_all()
 
     def _on_status(self, sample) -> None:
@@ -221,7 +224,7 @@ class SimServer:
         deadline = time.monotonic() + timeout_s
         with self._cond:
             while True:
-                seen = {e["robot"] for e in self.events if e["kind"] == kind and e["detail"] == detail}
+                seen = self._event_senders.get((kind, detail), set())
                 missing = want - seen - self._dead
                 left = deadline - time.monotonic()
                 if not missing or left <= 0:
@@ -243,6 +246,7 @@ class SimServer:
             self._epoch += 1
             self.events.clear()
             self._event_counts.clear()
+            self._event_senders.clear()
             self._seen.clear()
             self.lost.clear()
             self.delivery = {"heard": 0, "near": 0, "reports": 0}

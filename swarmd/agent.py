@@ -48,6 +48,12 @@ from swarmd.sdnotify import WatchdogFeeder, notify
 
 log = logging.getLogger("swarmd.agent")
 
+#: peer_joined / peer_lost events (from liveliness tokens) are published while the agent knows at
+#: most this many live robots. Beyond that every token change of every robot would be an event of
+#: every agent: O(N^2) messages (a 300-robot swarm starting: 90 000), a storm that delays every
+#: other event, the trial's reset acknowledgements among them. They are logged (debug) instead.
+PEER_EVENTS_MAX = 64
+
 #: at most one clock_skew event per message kind this often (s); every message is counted
 CLOCK_SKEW_EVENT_EVERY_S = 60.0
 #: battery fields a base may report in Observation.extra (drivers/roomba/base.py battery())
@@ -121,6 +127,7 @@ class Agent:
         self._census: dict[int, dict] = {}
         self._census_cond = threading.Condition()
         self.delivery = {"heard": 0, "near": 0, "ticks": 0}  # states received / neighbours, per tick summed
+        self._reset_trial = ""  # the trial id of the last reset applied (a repeated one is only answered)
         self._loops = 0
         self.overruns = 0
         self._last_loop = time.monotonic()
@@ -290,7 +297,10 @@ class Agent:
 
         alive = sample.kind == zenoh.SampleKind.PUT
         if self.peers.token(robot, alive):
-            self.event("peer_joined" if alive else "peer_lost", robot)
+            if self.peers.alive_count() <= PEER_EVENTS_MAX:
+                self.event("peer_joined" if alive else "peer_lost", robot)
+            else:
+                log.debug("%s %s", "peer_joined" if alive else "peer_lost", robot)
 
     def _on_control(self, sample) -> None:
         msg = receive_sample("control", sample, self.drops)
@@ -566,10 +576,13 @@ class Agent:
                 self.running = False
                 self.driver.stop()
                 self.event("stop", trial)
+            elif cmd == "reset" and trial and trial == self._reset_trial:
+                self.event("reset", trial)  # a repeated reset (the launcher re-sends until every robot answers)
             elif cmd in ("params", "reset"):
                 if msg["params"]:
                     ok, detail = self._set_params(msg["params"], trial)
                 if cmd == "reset":
+                    self._reset_trial = trial
                     self.controller.reset()
                     self.peers.clear()
                     flush = getattr(self.driver, "flush", None)

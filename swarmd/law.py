@@ -87,12 +87,9 @@ class SpacingLaw:
 
     def range_m(self) -> tuple[float, float]:
         """(min, max) of D1 over the fitted wind range, sampled finely."""
-        n = 400
-        vals = [
-            self.d1(self.wind_min_mps + (self.wind_max_mps - self.wind_min_mps) * i / (n - 1))
-            for i in range(n)
-        ]
-        return min(vals), max(vals)
+        n = 400  # one array call: every agent checks its law at each reset (hundreds at once)
+        vals = self.d1(self.wind_min_mps + (self.wind_max_mps - self.wind_min_mps) * np.arange(n) / (n - 1))
+        return float(vals.min()), float(vals.max())
 
     def to_dict(self) -> dict:
         out = {"schema": LAW_SCHEMA}

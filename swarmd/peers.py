@@ -188,6 +188,10 @@ class PeerTable:
         with self._cond:
             return sorted(self._alive)
 
+    def alive_count(self) -> int:
+        with self._cond:
+            return len(self._alive)
+
     def states(self, tick: int | None = None) -> list[dict]:
         """States sorted by robot id (a fixed order keeps force sums deterministic)."""
         with self._cond:
