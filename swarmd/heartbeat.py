@@ -35,6 +35,7 @@ from swarmd import keys
 from swarmd.bus import publisher
 from swarmd.errors import ConfigError
 from swarmd.messages import HEARTBEAT_PERIOD_MAX_S, DropCounter, pack, receive_sample
+from swarmd.periodic import Periodic
 
 #: the fastest transit of each source is taken over this window (s)
 TRANSIT_WINDOW_S = 30.0
@@ -133,8 +134,7 @@ class HeartbeatSender:
         self.drops = DropCounter()
         self._seq = -1
         self._t0 = time.monotonic()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._loop = Periodic(self.period_s, self.beat, "heartbeat")
         self._pub = publisher(session, keys.heartbeat(swarm_id), drop=True, high=True)
         pack("heartbeat", self._body(0))  # a bad source name fails here, not in the thread
         self._sub = session.declare_subscriber(keys.control(swarm_id), self._on_control)
@@ -163,27 +163,12 @@ class HeartbeatSender:
         except Exception:
             self.drops.add("heartbeat:send_failed")  # a closing session; the thread is being stopped
 
-    def _run(self) -> None:
-        next_t = time.monotonic()
-        while True:
-            self.beat()
-            next_t += self.period_s
-            now = time.monotonic()
-            if next_t < now:  # we were descheduled: skip the missed beats, seq jumps with them
-                next_t = now + self.period_s
-            if self._stop.wait(next_t - now):
-                return
-
     def start(self) -> "HeartbeatSender":
-        self._thread = threading.Thread(target=self._run, name="heartbeat", daemon=True)
-        self._thread.start()
+        self._loop.start()
         return self
 
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._loop.stop()
         for ent in (self._sub, self._pub):
             try:
                 ent.undeclare()

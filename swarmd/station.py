@@ -22,6 +22,7 @@ from swarmd import keys
 from swarmd.bus import publisher
 from swarmd.errors import ConfigError
 from swarmd.messages import DropCounter, pack, receive_sample
+from swarmd.periodic import Periodic
 
 
 #: the liveliness subscriber's history of existing tokens is given this long to arrive (s)
@@ -276,8 +277,7 @@ class WindSender:
         self.last: list[float] | None = None
         self._gap: str | None = None
         self._pub = publisher(session, keys.wind(keys.check_id("--swarm", swarm_id)), drop=True)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._loop = Periodic(self.period_s, self.publish_once, "wind-sender")
 
     def publish_once(self) -> bool:
         try:
@@ -302,24 +302,12 @@ class WindSender:
         self.sent += 1
         return True
 
-    def _run(self) -> None:
-        next_t = time.monotonic()
-        while True:
-            self.publish_once()
-            next_t = max(next_t + self.period_s, time.monotonic())
-            if self._stop.wait(next_t - time.monotonic()):
-                return
-
     def start(self) -> "WindSender":
-        self._thread = threading.Thread(target=self._run, name="wind-sender", daemon=True)
-        self._thread.start()
+        self._loop.start()
         return self
 
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._loop.stop()
         try:
             self._pub.undeclare()
         except Exception:

@@ -9,12 +9,12 @@ experiments broadcast it. Overruns (a step taking longer than its slot) are coun
 
 from __future__ import annotations
 
-import threading
 import time
 
 import numpy as np
 
 from swarmd import keys, messages
+from swarmd.periodic import Periodic
 
 
 class RealtimeLoop:
@@ -27,10 +27,13 @@ class RealtimeLoop:
         self.speed = speed
         self.wind_every = max(1, int(wind_every))
         self.on_step = on_step  # called as on_step(world) after each step (recording, metrics)
-        self.overruns = 0
         self.steps = 0
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._loop = Periodic(world.dt / speed, self.step_once, "realtime-world")
+
+    @property
+    def overruns(self) -> int:
+        """Steps that took longer than their slot (the next one then followed at once)."""
+        return self._loop.overruns
 
     def step_once(self) -> None:
         self.world.step({rid: em.command() for rid, em in self.robots.items()})
@@ -52,28 +55,11 @@ class RealtimeLoop:
         self.session.put(keys.wind(self.swarm_id),
                          messages.pack("wind", {"t": time.time(), "wind": [float(w[0]), float(w[1])]}))
 
-    def _run(self) -> None:
-        period = self.world.dt / self.speed
-        next_t = time.monotonic()
-        while not self._stop.is_set():
-            self.step_once()
-            next_t += period
-            delay = next_t - time.monotonic()
-            if delay < 0:
-                self.overruns += 1
-                next_t = time.monotonic()
-            elif self._stop.wait(delay):
-                break
-
     def start(self) -> "RealtimeLoop":
         if self.session is not None:
             self.publish_wind()
-        self._thread = threading.Thread(target=self._run, name="realtime-world", daemon=True)
-        self._thread.start()
+        self._loop.start()
         return self
 
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._loop.stop()
