@@ -36,7 +36,7 @@ from swarmd import keys
 from swarmd.bus import publisher
 from swarmd.driver import STOP, Command
 from swarmd.errors import BadMessage
-from swarmd.messages import DropCounter, pack, receive_sample
+from swarmd.messages import DropCounter, pack, receive_own
 from swarmd.peers import PeerTable
 
 log = logging.getLogger("sim.server")
@@ -100,13 +100,10 @@ class SimServer:
         return True
 
     def _on_state(self, sample) -> None:
-        st = receive_sample("state", sample, self.drops)
+        st = receive_own("state", sample, self.drops)
         if st is None:
             return
         key = str(sample.key_expr)
-        if keys.robot_of(key) != st["robot"]:
-            self.drops.add("state:key_mismatch")
-            return
         if not self._member(st["robot"], "state"):
             return
         # the robots' own sequence rules (a forged jump is refused here as by every peer)
@@ -151,11 +148,8 @@ class SimServer:
             self._cond.notify_all()
 
     def _on_event(self, sample) -> None:
-        ev = receive_sample("event", sample, self.drops)
+        ev = receive_own("event", sample, self.drops)
         if ev is None:
-            return
-        if keys.robot_of(str(sample.key_expr)) != ev["robot"]:
-            self.drops.add("event:key_mismatch")
             return
         if not self._member(ev["robot"], "event"):
             return
@@ -171,11 +165,8 @@ class SimServer:
             self._cond.notify_all()
 
     def _on_status(self, sample) -> None:
-        st = receive_sample("status", sample, self.drops)
+        st = receive_own("status", sample, self.drops)
         if st is None:
-            return
-        if keys.robot_of(str(sample.key_expr)) != st["robot"]:
-            self.drops.add("status:key_mismatch")
             return
         if self._member(st["robot"], "status"):
             self.status[st["robot"]] = st

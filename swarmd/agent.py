@@ -41,7 +41,7 @@ from swarmd.config import AgentConfig
 from swarmd.control import Controller, ControlParams
 from swarmd.errors import ConfigError
 from swarmd.heartbeat import HeartbeatMonitor
-from swarmd.messages import FAULT_HEARTBEAT_LOST, FAULT_NO_POSE_FIX, DropCounter, pack, receive_sample
+from swarmd.messages import FAULT_HEARTBEAT_LOST, FAULT_NO_POSE_FIX, DropCounter, pack, receive_own, receive_sample
 from swarmd.peers import PeerTable
 from swarmd.scope import MARGIN_M, Scope, cell_of, check_cell_size
 from swarmd.sdnotify import WatchdogFeeder, notify
@@ -269,14 +269,10 @@ class Agent:
 
     # ------------------------------------------------------------------ Zenoh callbacks
     def _on_state(self, sample) -> None:
-        st = receive_sample("state", sample, self.drops)
+        st = receive_own("state", sample, self.drops)
         if st is None:
             return
-        key = str(sample.key_expr)
-        if keys.robot_of(key) != st["robot"]:
-            self.drops.add("state:key_mismatch")  # a robot may only speak for itself
-            return
-        self.peers.update(st, cell=keys.cell_of_key(key))
+        self.peers.update(st, cell=keys.cell_of_key(str(sample.key_expr)))
 
     def _on_census(self, sample) -> None:
         msg = receive_sample("census", sample, self.drops)

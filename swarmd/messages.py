@@ -19,7 +19,7 @@ from typing import Any, Callable
 import msgpack
 
 from swarmd.errors import BadMessage
-from swarmd.keys import ID_PATTERN
+from swarmd.keys import ID_PATTERN, robot_of
 
 SCHEMA_VERSION = 1
 #: Larger payloads are dropped before unpacking (a state is ~150 B, a sim observation ~3 KB).
@@ -401,3 +401,16 @@ def receive_sample(kind: str, sample, drops: DropCounter) -> dict[str, Any] | No
         drops.add(f"{kind}:bad_payload")
         return None
     return receive(kind, payload, drops)
+
+
+def receive_own(kind: str, sample, drops: DropCounter) -> dict[str, Any] | None:
+    """receive_sample() of a message a robot publishes under its own keys (state, event, status,
+    ack): None, counted as `KIND:key_mismatch`, unless the robot the key names is the robot the
+    message names. Nobody may speak for another robot: the one check every receiver makes."""
+    msg = receive_sample(kind, sample, drops)
+    if msg is None:
+        return None
+    if robot_of(str(sample.key_expr)) != msg.get("robot"):
+        drops.add(f"{kind}:key_mismatch")
+        return None
+    return msg

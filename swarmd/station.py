@@ -21,7 +21,7 @@ from typing import Callable
 from swarmd import keys
 from swarmd.bus import publisher
 from swarmd.errors import ConfigError
-from swarmd.messages import DropCounter, pack, receive_sample
+from swarmd.messages import DropCounter, pack, receive_own
 from swarmd.periodic import Periodic
 
 
@@ -92,11 +92,8 @@ class Commander:
 
     # ------------------------------------------------------------ callbacks
     def _on_ack(self, sample) -> None:
-        ack = receive_sample("ack", sample, self.drops)
+        ack = receive_own("ack", sample, self.drops)
         if ack is None:
-            return
-        if keys.robot_of(str(sample.key_expr)) != ack["robot"]:
-            self.drops.add("ack:key_mismatch")
             return
         with self._cond:
             waiting = self._acks.get(ack["id"])

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from swarmd import keys
-from swarmd.messages import VALIDATORS, DropCounter, receive_sample
+from swarmd.messages import VALIDATORS, DropCounter, receive_own, receive_sample
 
 #: Robot ids a view keeps at most (forged ids beyond it are refused and counted).
 MAX_ROBOTS = 4096
@@ -160,14 +160,8 @@ class SwarmView:
         return True
 
     def _keyed(self, kind: str, sample) -> tuple[str, dict] | None:
-        msg = receive_sample(kind, sample, self.drops)
-        if msg is None:
-            return None
-        robot = keys.robot_of(str(sample.key_expr))
-        if msg.get("robot") != robot:
-            self.drops.add(f"{kind}:key_mismatch")  # a robot speaks only for itself
-            return None
-        return robot, msg
+        msg = receive_own(kind, sample, self.drops)
+        return None if msg is None else (msg["robot"], msg)
 
     def _notify(self, kind: str, robot: str, msg: dict) -> None:
         for fn in self.listeners:
