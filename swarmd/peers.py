@@ -223,6 +223,11 @@ class PeerTable:
                 missing = want - have
                 return len(have), all(r in self._gone for r in missing)
 
+        return self._wait_until(count, deadline)
+
+    def _wait_until(self, count, deadline: float) -> int:
+        """Wait (on the table's condition) until count() says done or the deadline passes; returns
+        count()'s number then. count() runs under the lock, at every change of the table."""
         with self._cond:
             while True:
                 n, done = count()
@@ -244,13 +249,7 @@ class PeerTable:
                     have[p.cell] = have.get(p.cell, 0) + 1
             return sum(have.values()), all(have.get(c, 0) >= n for c, n in expected.items())
 
-        with self._cond:
-            while True:
-                n, done = count()
-                left = deadline - time.monotonic()
-                if done or left <= 0:
-                    return n
-                self._cond.wait(left)
+        return self._wait_until(count, deadline)
 
     def neighbours(self, position, delta_d_m: float, tick: int | None = None) -> tuple[list[str], np.ndarray]:
         """Peers within Delta_d of `position` (ids and (K, 2) positions, sorted by id): the same
