@@ -70,15 +70,18 @@ def execute(store: CampaignStore, campaign_id: int, runner: TrialRunner, *, prog
                 break
     except (KeyboardInterrupt, StopCampaign):
         bar.close()
-        counts = store.counts(campaign_id)
-        counts["interrupted"] = True
-        counts["failed"] = failed
-        return counts
+        return _final_counts(store, campaign_id, True, failed)
     bar.close()
+    return _final_counts(store, campaign_id, False, failed)
+
+
+def _final_counts(store: CampaignStore, campaign_id: int, interrupted: bool, failed) -> dict:
+    """The campaign's counts when a run ends (a campaign with every trial done is marked done;
+    an interrupted run never marks it)."""
     counts = store.counts(campaign_id)
-    if counts["done"] == counts["total"]:
+    if not interrupted and counts["done"] == counts["total"]:
         store.set_campaign_status(campaign_id, "done")
-    counts["interrupted"] = False
+    counts["interrupted"] = interrupted
     counts["failed"] = failed
     return counts
 
@@ -153,12 +156,7 @@ def execute_batches(store: CampaignStore, campaign_id: int, spec, executor, *, p
                 store.mark_failed_attempt(t.id, "interrupted")
     finally:
         bar.close()
-    counts = store.counts(campaign_id)
-    if counts["done"] == counts["total"]:
-        store.set_campaign_status(campaign_id, "done")
-    counts["interrupted"] = interrupted
-    counts["failed"] = failed
-    return counts
+    return _final_counts(store, campaign_id, interrupted, failed)
 
 
 def spread_limit(pending: list[TrialRow], limit: int) -> list[TrialRow]:
