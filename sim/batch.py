@@ -33,10 +33,10 @@ import numpy as np
 from drivers.sim_protocol import received_angles
 from sim.config import WorldConfig
 from sim.spatial import PairCache
-from sim.trial import (TrialRecorder, TrialSetup, cell_size, control_params, deep_merge, scoped_deliveries, nominal_d1, place_robots, release_region,
+from sim.trial import (TrialRecorder, TrialSetup, cell_size, control_params, scoped_deliveries, nominal_d1, place_robots, release_region,
                        wind_direction)
 from sim.world import BatchWorld, World
-from swarmd.config import AgentSettings
+from swarmd.config import AgentSettings, deep_merge
 from swarmd.control.brain import BrainState, Neighbours, brain_step, control_dt
 from swarmd.control.params import ControlParams
 from swarmd.errors import ConfigError

@@ -28,10 +28,11 @@ from sim.agents import AgentProcesses, agent_config
 from sim.agents import agents_per_process as agents_per_process_of
 from sim.config import WorldConfig
 from sim.server import SimServer
-from sim.trial import (TrialRecorder, TrialSetup, cell_size, deep_merge, nominal_d1, place_robots, release_region, trial_params,
+from sim.trial import (TrialRecorder, TrialSetup, cell_size, nominal_d1, place_robots, release_region, trial_params,
                        wind_direction)
 from sim.world import World
 from swarmd.bus import open_session
+from swarmd.config import deep_merge
 from swarmd.errors import ConfigError, SwarmdError
 from swarmd.keys import check_id
 from swarmd.law import resolve_law

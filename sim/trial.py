@@ -17,7 +17,6 @@ report `TrialRecorder.outcome`, so a trial means the same whichever engine ran i
 
 from __future__ import annotations
 
-import copy
 import math
 import time
 from dataclasses import dataclass, field
@@ -84,16 +83,6 @@ class TrialSetup:
             raise ConfigError("seconds", self.seconds, "must be a finite number > 0")
         if not isinstance(self.trajectory_stride, int) or self.trajectory_stride < 1:
             raise ConfigError("trajectory_stride", self.trajectory_stride, "must be an integer >= 1")
-
-
-def deep_merge(base: dict, over: dict) -> dict:
-    out = copy.deepcopy(base)
-    for k, v in (over or {}).items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = deep_merge(out[k], v)
-        else:
-            out[k] = copy.deepcopy(v)
-    return out
 
 
 def trial_params(setup: TrialSetup, cfg: WorldConfig) -> dict:

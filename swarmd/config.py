@@ -14,6 +14,8 @@ Every error is a ConfigError naming the dotted field and its value, e.g.
 
 from __future__ import annotations
 
+import copy
+
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -159,3 +161,15 @@ def load_config(path: str | Path) -> AgentConfig:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError("--config", str(path), f"not valid TOML ({exc})") from None
     return load_config_dict(data)
+
+
+def deep_merge(base: dict, over: dict | None) -> dict:
+    """A copy of `base` with `over` laid on it, table by table (nested dicts merge, anything else
+    replaces): how overrides (a campaign's world, a trial's, a flag's) apply to a config."""
+    out = copy.deepcopy(base)
+    for k, v in (over or {}).items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = deep_merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out

@@ -8,7 +8,6 @@ seed it was planned with, and adding repetitions later keeps the seeds of the ea
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import itertools
 import math
@@ -16,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from swarmd.config import deep_merge
 from swarmd.law import resolve_law
 from swarmd.supervisor.spec import CampaignSpec
 
@@ -79,16 +79,6 @@ class PlannedTrial:
     params: dict = field(default_factory=dict, compare=False)
 
 
-def _deep_merge(base: dict, extra: dict) -> dict:
-    out = copy.deepcopy(base)
-    for k, v in extra.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _deep_merge(out[k], v)
-        else:
-            out[k] = copy.deepcopy(v)
-    return out
-
-
 def world_overrides(spec: CampaignSpec, config: Configuration) -> dict:
     """The simulator WorldConfig overrides of one configuration (docs/world.md fields)."""
     arena: dict = {"width_m": spec.arena.width_m, "height_m": spec.arena.height_m}
@@ -109,7 +99,7 @@ def world_overrides(spec: CampaignSpec, config: Configuration) -> dict:
         "wind": {"speed_mps": config.wind_mps, "direction_rad": spec.wind.direction_rad},
         "plume": plume,
     }
-    return _deep_merge(world, spec.world)
+    return deep_merge(world, spec.world)
 
 
 def configurations(spec: CampaignSpec) -> list[Configuration]:
