@@ -47,6 +47,17 @@ def namespaces_unavailable() -> str | None:
     return None
 
 
+def require_namespaces() -> None:
+    """Fail the calling test, naming the reason, when this process cannot create network
+    namespaces. These tests are part of the suite (CI runs it as root on Linux); they never skip:
+    a whole-system test that silently does not run proves nothing."""
+    import pytest
+
+    reason = namespaces_unavailable()
+    if reason:
+        pytest.fail(f"network namespaces unavailable: {reason} (run the suite as root on Linux)")
+
+
 class RobotLan:
     """Hosts 1..n, each a namespace with interface `vh` at <subnet>.<i>/24, bridged on br0."""
 

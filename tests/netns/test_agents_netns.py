@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent_hosts import REPO, AgentProcess, RobotLan, namespaces_unavailable, tcp_links, zenoh_config_copy
+from agent_hosts import REPO, AgentProcess, RobotLan, tcp_links, zenoh_config_copy
 from sim.emulators import EmulatedRobot, driver_config, toml_text
 from sim.emulators.realtime import RealtimeLoop
 from sim.world import World
@@ -141,17 +141,6 @@ class EmulatedSwarm:
         self.loop.stop()
         for em in self.ems.values():
             em.close()
-
-
-@pytest.fixture
-def lan():
-    reason = namespaces_unavailable()
-    if reason:
-        pytest.skip(f"network namespaces unavailable: {reason}")
-    net = RobotLan(3)
-    yield net
-    net.close()
-    assert net.leftovers() == [], "namespaces left behind"
 
 
 def _router(lan: RobotLan, tmp_path: Path) -> subprocess.Popen:
@@ -302,7 +291,7 @@ def test_router_topology_agents(lan, tmp_path):
 
 def test_peer_multicast_topology_agents(lan, tmp_path):
     if shutil.which("ss") is None:
-        pytest.skip("the ss command (iproute2) is not installed: cannot see the peers' direct links")
+        pytest.fail("the ss command (iproute2) is not installed: cannot see the peers' direct links")
     port = {"r00": 7447, "r01": 7447, "r02": 7447, "r03": 7448}  # r02 and r03 share host 3
     listen = {rid: f"{lan.addr(HOST_OF[rid])}:{port[rid]}" for rid in RELEASE}
 

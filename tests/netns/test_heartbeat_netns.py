@@ -28,7 +28,7 @@ import time
 
 import pytest
 
-from agent_hosts import REPO, AgentProcess, RobotLan, namespaces_unavailable
+from agent_hosts import REPO, AgentProcess
 from sim.emulators import EmulatedRobot, driver_config, toml_text
 from sim.emulators.realtime import RealtimeLoop
 from sim.world import World
@@ -40,17 +40,6 @@ TIMEOUT_S = 1.0  # agent.heartbeat_timeout_s (the hardware default)
 MARGIN_S = 0.6  # a control period, the emulator's pty, a loaded 2-core machine
 RELEASE = {"r1": (6.0, 4.3), "r2": (6.15, 4.75), "r3": (5.9, 5.2)}
 HOST_OF = {"r1": 1, "r2": 2, "r3": 3}
-
-
-@pytest.fixture
-def lan():
-    reason = namespaces_unavailable()
-    if reason:
-        pytest.skip(f"network namespaces unavailable: {reason}")
-    net = RobotLan(3)
-    yield net
-    net.close()
-    assert net.leftovers() == [], "namespaces left behind"
 
 
 def still(em) -> bool:

@@ -10,7 +10,6 @@ Needs root and `ip netns`; where namespaces are not permitted the tests skip and
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import sys
 import threading
@@ -19,6 +18,8 @@ import uuid
 from pathlib import Path
 
 import pytest
+
+from agent_hosts import require_namespaces
 
 REPO = Path(__file__).resolve().parents[2]
 ZENOH_DIR = REPO / "deploy" / "zenoh"
@@ -29,17 +30,6 @@ MARGIN_S = 2.0  # a loaded 2-core box delays callbacks; ZENOH.md measured 1.96 s
 
 def _ip(*args, check=True):
     return subprocess.run(["ip", *args], capture_output=True, text=True, check=check)
-
-
-def _namespaces_permitted() -> str | None:
-    if shutil.which("ip") is None:
-        return "the ip command (iproute2) is not installed"
-    probe = f"swdp{uuid.uuid4().hex[:6]}"
-    proc = _ip("netns", "add", probe, check=False)
-    if proc.returncode != 0:
-        return f"'ip netns add' is not permitted here: {proc.stderr.strip()}"
-    _ip("netns", "del", probe, check=False)
-    return None
 
 
 class Lan:
@@ -121,9 +111,7 @@ class Member:
 
 @pytest.fixture
 def lan():
-    reason = _namespaces_permitted()
-    if reason:
-        pytest.skip(f"network namespaces unavailable: {reason}")
+    require_namespaces()
     net = Lan(3)
     members: list[Member] = []
     net.members = members

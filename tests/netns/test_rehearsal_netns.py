@@ -30,7 +30,7 @@ import tomllib
 
 import pytest
 
-from agent_hosts import REPO, AgentProcess, RobotLan, namespaces_unavailable, zenoh_config_copy
+from agent_hosts import REPO, AgentProcess, zenoh_config_copy
 from sim.emulators import EmulatedRobot, driver_config, toml_text
 from sim.emulators.realtime import RealtimeLoop
 from sim.world import World
@@ -48,17 +48,6 @@ ROBOTS = ["robot01", "robot02", "robot03"]
 HOST_OF = {"robot01": 1, "robot02": 2, "robot03": 3}
 BOOT = {"robot01": (6.0, 4.3), "robot02": (6.2, 5.0), "robot03": (5.9, 5.7)}
 TIMEOUT_S, MARGIN_S = 1.0, 0.8
-
-
-@pytest.fixture
-def lan():
-    reason = namespaces_unavailable()
-    if reason:
-        pytest.skip(f"network namespaces unavailable: {reason}")
-    net = RobotLan(3)
-    yield net
-    net.close()
-    assert net.leftovers() == [], "namespaces left behind"
 
 
 def still(em) -> bool:
