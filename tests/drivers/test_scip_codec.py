@@ -16,17 +16,21 @@ def _fixtures_dir() -> Path:
     root = Path(named) if named else Path(__file__).resolve().parents[2].parent / "shared"
     if not (root / "fixtures").is_dir():
         how = "$SWARMD_SHARED_DIR" if named else "../shared beside the clone"
-        raise RuntimeError(f"shared fixtures not found: {root / 'fixtures'} ({how}) is not a directory; "
-                           f"clone the shared fixtures beside this repository or set SWARMD_SHARED_DIR")
+        # fails the test that needs them (the rest of the suite still runs), naming what is missing
+        pytest.fail(f"shared fixtures not found: {root / 'fixtures'} ({how}) is not a directory; "
+                    f"clone the shared fixtures beside this repository or set SWARMD_SHARED_DIR")
     return root / "fixtures"
 
 
-FIXTURES = _fixtures_dir()
-GD_FIXTURE = FIXTURES / "breezyslam" / "exp1_scan0_GD.scip"
+def _breezyslam(name: str) -> Path:
+    return _fixtures_dir() / "breezyslam" / name
+
+
+GD_FIXTURE_NAME = "exp1_scan0_GD.scip"
 
 
 def load_log(name):
-    rows = [line.split() for line in (FIXTURES / "breezyslam" / name).read_text().splitlines()]
+    rows = [line.split() for line in _breezyslam(name).read_text().splitlines()]
     return np.array([[int(t) for t in r[:1]] + [int(t) for t in r[24:706]] for r in rows], dtype=np.int64)
 
 
@@ -88,11 +92,11 @@ def test_bad_command_arguments(call, field):
 # ----------------------------------------------------------------- replies
 
 def test_gd_fixture_decodes_to_log_tokens():
-    data = GD_FIXTURE.read_bytes()
+    data = _breezyslam(GD_FIXTURE_NAME).read_bytes()
     assert len(data) == 2134
     (reply,) = scip.ScipParser().feed(data)
     assert isinstance(reply, scip.ScanReply) and reply.ok
-    first = (FIXTURES / "breezyslam" / "exp1.dat").read_text().splitlines()[0].split()
+    first = _breezyslam("exp1.dat").read_text().splitlines()[0].split()
     expected = np.array([int(t) for t in first[24:706]])
     assert np.array_equal(reply.raw, expected)
     r = reply.ranges_m()
@@ -104,7 +108,7 @@ def test_gd_fixture_decodes_to_log_tokens():
 
 
 def test_gd_fixture_partial_reads_at_every_byte():
-    data = GD_FIXTURE.read_bytes()
+    data = _breezyslam(GD_FIXTURE_NAME).read_bytes()
     ref = scip.ScipParser().feed(data)[0].raw
     for cut in range(len(data) + 1):
         parser = scip.ScipParser()
@@ -143,7 +147,7 @@ def test_two_char_gs_reply():
 
 
 def test_data_checksum_error_is_a_corrupt_reply_and_parser_recovers():
-    good = GD_FIXTURE.read_bytes()
+    good = _breezyslam(GD_FIXTURE_NAME).read_bytes()
     bad = bytearray(good)
     bad[200] = ord("1") if bad[200] != ord("1") else ord("2")
     parser = scip.ScipParser()
@@ -164,7 +168,7 @@ def test_overlong_line_is_reported_once_and_skipped():
     noise = b"GD0044072501\n00P\n" + b"0" * 500 + b"\n" + b"more\n\n"
     events = parser.feed(noise[:100]) + parser.feed(noise[100:])
     assert len(events) == 1 and isinstance(events[0], scip.CorruptReply)
-    (ev,) = parser.feed(GD_FIXTURE.read_bytes())
+    (ev,) = parser.feed(_breezyslam(GD_FIXTURE_NAME).read_bytes())
     assert isinstance(ev, scip.ScanReply)
 
 
